@@ -6,6 +6,7 @@ works without the import.
 
 from ge_envs.bandit import GaussianBanditEnv
 from ge_envs.chain_mdp import ChainMDPEnv, ChainMDPVectorEnv
+from ge_envs.metrics import paper_metric
 from ge_envs.registration import ENV_IDS, register_all
 from ge_envs.sparse import SPARSE_TASKS, SparseReward
 
@@ -16,6 +17,7 @@ __all__ = [
     "ChainMDPVectorEnv",
     "GaussianBanditEnv",
     "SparseReward",
+    "paper_metric",
 ]
 
 register_all()

@@ -1,0 +1,121 @@
+"""The named instances of the generic learner: each algorithm is three choices (Section 5).
+
+=========  ====================  ==============================  ==========================
+name       Z_theta(s, a)         q_phi(theta)                    acting
+=========  ====================  ==============================  ==========================
+dqn        point                 Dirac                           epsilon-greedy
+noisynet   point                 Gaussian (independent or        argmax, theta ~ q each step
+                                 factorized noise)
+ge         Gaussian N(Q, sigma)  Gaussian, sigma = softplus(rho)  argmax, theta ~ q each step
+bdqn       point                 ensemble of K heads             one head per episode
+=========  ====================  ==============================  ==========================
+
+What makes GE differ from NoisyNet is one line of the table below: its return model is
+``GaussianReturn``, whose loss is the Gaussian NLL minus H(q_phi) / |B| (eq. (7)) and whose
+targets carry the sigma * eps sample of Z (Algorithm 2, line 10); NoisyNet's point return
+drops both. Why GE escapes a bad start on the chain (SPEC 6): while an agent is stuck, the
+weights that unvisited states use get no data gradient, and the entropy term, which Adam rescales
+to steps of about the learning rate, widens them steadily until exploration reaches the reward.
+That relies on Adam and on the flat prior; the widths keep growing after the task is solved.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+
+from ge_agents.config import LearnerConfig
+from ge_agents.learner import Learner
+from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear
+from ge_agents.returns import GaussianReturn, PointReturn
+
+NOISY_LAYERS = {"independent": GaussianLinear, "factorized": FactorizedLinear}
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One instance of Algorithm 1."""
+
+    name: str
+    layer: Callable[[LearnerConfig], type]
+    """q_phi(theta): the posterior layer class, given the config."""
+    returns: Callable[[LearnerConfig], PointReturn | GaussianReturn]
+    """Z_theta(s, a): the return model, given the config."""
+    epsilon_greedy: bool = False
+    """Acting: take a uniformly random action with probability ``epsilon``."""
+    ensemble: bool = False
+    """q_phi is uniform over ``num_heads`` heads; act with one head per episode."""
+    paper: str = ""
+
+
+ALGORITHMS: dict[str, Algorithm] = {
+    "dqn": Algorithm(
+        "dqn",
+        layer=lambda c: DiracLinear,
+        returns=lambda c: PointReturn(),
+        epsilon_greedy=True,
+        paper="Mnih et al. 2013, Playing Atari with Deep Reinforcement Learning",
+    ),
+    "noisynet": Algorithm(
+        "noisynet",
+        layer=lambda c: NOISY_LAYERS[c.noise],
+        returns=lambda c: PointReturn(),
+        paper="Fortunato et al. 2018, Noisy Networks for Exploration",
+    ),
+    "ge": Algorithm(
+        "ge",
+        layer=lambda c: GaussianLinear,
+        returns=lambda c: GaussianReturn(c.sigma, noisy_targets=c.target_noise),
+        paper="Tang & Agrawal 2018, Exploration by Distributional RL, Algorithm 2",
+    ),
+    "bdqn": Algorithm(
+        "bdqn",
+        layer=lambda c: DiracLinear,
+        returns=lambda c: PointReturn(),
+        ensemble=True,
+        paper="Osband et al. 2016, Deep Exploration via Bootstrapped DQN",
+    ),
+}
+
+
+def make_agent(
+    algorithm: str,
+    observation_space: gym.Space,
+    action_space: gym.Space,
+    config: LearnerConfig | Mapping[str, Any] | None = None,
+    seed: int | Sequence[int] = 0,
+    num_seeds: int = 1,
+) -> Learner:
+    """Build an agent of ``algorithm`` (one of ``ALGORITHMS``) for the given spaces.
+
+    Args:
+        algorithm: ``dqn``, ``noisynet``, ``ge`` or ``bdqn``.
+        observation_space: a ``Box`` (flattened).
+        action_space: a ``Discrete``.
+        config: a ``LearnerConfig`` or a mapping of its fields (unknown fields are an error).
+        seed: one seed, or a list of seeds to train in lockstep.
+        num_seeds: with an int ``seed``, train seeds ``seed .. seed + num_seeds - 1`` in lockstep.
+
+    Returns:
+        A ``Learner``. With one int seed and ``num_seeds=1`` it is unbatched (``act`` takes one
+        observation); otherwise every argument and result has a leading axis of S seeds.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {sorted(ALGORITHMS)}, got {algorithm!r}")
+    if config is None:
+        config = LearnerConfig()
+    elif not isinstance(config, LearnerConfig):
+        config = LearnerConfig.from_dict(config)
+    batched = not isinstance(seed, int) or num_seeds != 1
+    if isinstance(seed, int):
+        if isinstance(num_seeds, bool) or not isinstance(num_seeds, int) or num_seeds < 1:
+            raise ValueError(f"num_seeds must be an integer >= 1, got {num_seeds!r}")
+        seeds = list(range(seed, seed + num_seeds))
+    else:
+        seeds = list(seed)
+        if not seeds:
+            raise ValueError("seed must be an int or a non-empty list of ints")
+    return Learner(ALGORITHMS[algorithm], observation_space, action_space, config, seeds, batched)

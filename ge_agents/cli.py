@@ -1,0 +1,163 @@
+"""``ge-train``: train one algorithm on one env ID, several seeds in lockstep.
+
+    ge-train ALGORITHM ENV_ID [--env-kwargs k=v ...] [--seeds 0 1 2] [--episodes E]
+             [--set key=value ...] [--out DIR]
+
+Writes ``DIR/seed-<s>.csv`` (the results schema of SPEC 4) and ``DIR/seed-<s>.pt`` (the agent
+when it finished) per seed, and prints one summary line per seed. Bad arguments exit with
+status 2 and one line naming the problem.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import ge_envs
+from ge_agents.algorithms import ALGORITHMS, make_agent
+from ge_agents.config import LearnerConfig
+from ge_agents.training import Episode, result_row, run_episode, train_lockstep, write_results_csv
+
+SUMMARY_WINDOW = 20
+WORDS = {"true": True, "false": False, "none": None, "null": None}
+
+
+class UsageError(Exception):
+    """A bad command line: reported as one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, without the usage text."""
+
+    def error(self, message: str):
+        """Raise instead of printing usage."""
+        raise UsageError(message)
+
+
+def parse_value(text: str) -> Any:
+    """Read a command-line value as a Python literal (``64``, ``1e-3``, ``(64, 64)``, ``true``)."""
+    if text.lower() in WORDS:
+        return WORDS[text.lower()]
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def parse_assignments(pairs: Sequence[str], flag: str) -> dict[str, Any]:
+    """Turn ``["k=v", ...]`` into a dict; a pair without ``=`` is a ``UsageError``."""
+    values = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise UsageError(f"{flag} expects key=value, got {pair!r}")
+        values[key] = parse_value(text)
+    return values
+
+
+def build_parser() -> Parser:
+    """The ``ge-train`` argument parser."""
+    parser = Parser(prog="ge-train", description=__doc__.splitlines()[0])
+    parser.add_argument("algorithm", help=f"one of {', '.join(ALGORITHMS)}")
+    parser.add_argument("env_id", help="a registered discrete-action ID, e.g. ChainMDP-v0")
+    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="env kwargs")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds, in lockstep")
+    parser.add_argument("--episodes", type=int, default=300, help="training episodes per seed")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config fields")
+    parser.add_argument("--out", type=Path, default=None, help="results folder")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser
+
+
+def make_envs(env_id: str, env_kwargs: dict[str, Any], count: int) -> list[gym.Env]:
+    """Make ``count`` envs of ``env_id``; an unknown ID or bad kwarg is a ``UsageError``."""
+    gym.register_envs(ge_envs)
+    if env_id not in gym.registry:
+        raise UsageError(f"unknown env ID {env_id!r}; e.g. {', '.join(ge_envs.ENV_IDS[:4])}")
+    try:
+        return [gym.make(env_id, **env_kwargs) for _ in range(count)]
+    except (TypeError, ValueError) as error:
+        raise UsageError(f"--env-kwargs: {error}") from error
+
+
+def summary_line(seed: int, rows: list[dict[str, Any]], greedy_return: float) -> str:
+    """One line per seed: episodes, final windowed return, env steps, greedy return."""
+    train = [row for row in rows if row["phase"] == "train"]
+    window = np.mean([row["return"] for row in train[-SUMMARY_WINDOW:]])
+    return (
+        f"seed {seed}: {len(train)} episodes, {train[-1]['env_steps']} env steps, "
+        f"mean return of the last {SUMMARY_WINDOW} episodes {window:.3f}, "
+        f"greedy return {greedy_return:.3f}"
+    )
+
+
+def train(args: argparse.Namespace) -> None:
+    """Run ``ge-train`` for parsed arguments."""
+    if args.algorithm not in ALGORITHMS:
+        raise UsageError(f"unknown algorithm {args.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        config = LearnerConfig.from_dict(parse_assignments(args.set, "--set"))
+    except (TypeError, ValueError) as error:
+        raise UsageError(f"--set: {error}") from error
+    env_kwargs = parse_assignments(args.env_kwargs, "--env-kwargs")
+    envs = make_envs(args.env_id, env_kwargs, len(args.seeds))
+    out = args.out or Path("results") / "ge-train" / f"{args.algorithm}-{args.env_id}"
+    try:
+        agent = make_agent(
+            args.algorithm,
+            envs[0].observation_space,
+            envs[0].action_space,
+            config,
+            seed=args.seeds,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    rows: dict[int, list[dict[str, Any]]] = {seed: [] for seed in args.seeds}
+
+    def record(episode: Episode) -> None:
+        metric = ge_envs.paper_metric(
+            args.env_id, episode.episode_return, episode.length, episode.terminated
+        )
+        rows[episode.seed].append(
+            result_row(episode, "ge-train", args.env_id, args.algorithm, args.algorithm, metric)
+        )
+
+    torch.set_num_threads(1)  # measured faster for these tiny networks
+    finals = train_lockstep(
+        agent, envs, args.seeds, args.episodes, record, progress=not args.no_progress
+    )
+    for i, seed in enumerate(args.seeds):
+        write_results_csv(out / f"seed-{seed}.csv", rows[seed])
+        torch.save(finals[i], out / f"seed-{seed}.pt")
+        single = make_agent(
+            args.algorithm, envs[i].observation_space, envs[i].action_space, config, seed=seed
+        )
+        single.load(out / f"seed-{seed}.pt")
+        greedy, _, _ = run_episode(partial(single.act, explore=False), envs[i], seed)
+        print(summary_line(seed, rows[seed], greedy))
+    print(f"results in {out}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ge-train``; returns the exit status."""
+    try:
+        train(build_parser().parse_args(argv))
+    except UsageError as error:
+        print(f"ge-train: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

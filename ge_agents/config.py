@@ -1,0 +1,133 @@
+"""The one configuration of the generic learner, strict about field names and types."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+NOISE_KINDS = ("independent", "factorized")
+RESAMPLE_KINDS = ("step", "episode")
+
+
+def softplus_inverse(sigma: float) -> float:
+    """Return rho such that softplus(rho) = log(1 + exp(rho)) = sigma."""
+    return math.log(math.expm1(sigma))
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Hyperparameters of the generic learner (Algorithm 1) and its instances.
+
+    The paper gives no defaults; they come from the first author's earlier code (SPEC 3
+    "Defaults") unless a field says otherwise. Fields an algorithm does not use are ignored by it
+    (``epsilon`` by everything but ``dqn``, ``sigma`` by everything but ``ge``).
+    """
+
+    learning_rate: float = 1e-3
+    """Adam step size (first author's code; the paper searches {1e-3, 1e-4, 1e-5})."""
+    batch_size: int = 64
+    """Transitions per gradient step (first author's code)."""
+    gamma: float = 0.99
+    """Discount factor (first author's code)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity per seed (first author's code); storage grows with the run, up to this."""
+    learning_starts: int = 500
+    """Transitions stored before the first gradient step (first author's code)."""
+    target_update_period: int = 100
+    """Env steps between hard copies phi- <- phi (Algorithm 2's tau; first author's code)."""
+    hidden_sizes: tuple[int, ...] = (100, 100)
+    """Hidden layers of the ReLU MLP (first author's code: 2 x 100)."""
+    epsilon: float = 0.1
+    """Exploration rate of epsilon-greedy ``dqn``, constant (the paper, Section 6.1)."""
+    sigma: float = 0.1
+    """GE's fixed return std: Z(s, a) = N(Q(s, a), sigma^2) (first author's code; Section 4.3)."""
+    rho: float = field(default_factory=lambda: softplus_inverse(0.017))
+    """Initial rho of every weight, std softplus(rho) = 0.017 (first author's code; Fortunato)."""
+    noise: str = "independent"
+    """NoisyNet's noise: ``independent`` Gaussian per weight, or Fortunato's ``factorized``."""
+    resample: str = "step"
+    """When acting draws theta ~ q: every ``step`` (Algorithm 2) or once per ``episode``."""
+    entropy_scale: float | None = None
+    """Weight of H(q) in GE's loss; None means 1 / |B|, the replay size (the minibatch estimate
+    of eq. (7) divided by |B|)."""
+    target_noise: bool = True
+    """GE: add the sigma * eps term to targets, x = r + gamma (Q_theta-(s', a') + sigma eps)."""
+    num_heads: int = 10
+    """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
+    mask_prob: float = 0.5
+    """Bootstrapped DQN: probability that a head trains on a transition (Osband et al. 2016)."""
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> LearnerConfig:
+        """Build a config from a mapping; an unknown field is a ``ValueError`` naming it."""
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(values) - set(allowed))
+        if unknown:
+            raise ValueError(f"unknown config field {unknown[0]!r}; allowed fields: {allowed}")
+        values = dict(values)
+        if isinstance(values.get("hidden_sizes"), list):
+            values["hidden_sizes"] = tuple(values["hidden_sizes"])
+        return cls(**values)
+
+    def replace(self, **changes: Any) -> LearnerConfig:
+        """Return a copy with ``changes`` applied, checked like ``from_dict``."""
+        return LearnerConfig.from_dict({**dataclasses.asdict(self), **changes})
+
+
+def _type_matches(value: Any, annotation: Any) -> bool:
+    """Whether ``value`` fits one of the plain annotations used by ``LearnerConfig``."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Union or isinstance(annotation, type(int | None)):
+        return any(_type_matches(value, arg) for arg in args)
+    if origin is tuple:
+        return isinstance(value, tuple) and all(_type_matches(v, args[0]) for v in value)
+    if annotation is type(None):
+        return value is None
+    if annotation is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, annotation)
+
+
+_RANGES = {
+    "learning_rate": (lambda v: v > 0, "> 0"),
+    "batch_size": (lambda v: v >= 1, ">= 1"),
+    "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "buffer_size": (lambda v: v >= 1, ">= 1"),
+    "learning_starts": (lambda v: v >= 0, ">= 0"),
+    "target_update_period": (lambda v: v >= 1, ">= 1"),
+    "hidden_sizes": (lambda v: all(h >= 1 for h in v), "positive integers"),
+    "epsilon": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "sigma": (lambda v: v > 0, "> 0"),
+    "noise": (lambda v: v in NOISE_KINDS, f"one of {NOISE_KINDS}"),
+    "resample": (lambda v: v in RESAMPLE_KINDS, f"one of {RESAMPLE_KINDS}"),
+    "entropy_scale": (lambda v: v is None or v >= 0, "None or >= 0"),
+    "num_heads": (lambda v: v >= 1, ">= 1"),
+    "mask_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
+}
+
+
+def check_fields(config: LearnerConfig) -> None:
+    """Raise ``ValueError`` naming the first field of ``config`` with a wrong type or value."""
+    hints = typing.get_type_hints(LearnerConfig)
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if not _type_matches(value, hints[f.name]):
+            raise ValueError(
+                f"config field {f.name!r} must be of type {f.type}, got {value!r} "
+                f"of type {type(value).__name__}"
+            )
+        if f.name in _RANGES and not _RANGES[f.name][0](value):
+            raise ValueError(
+                f"config field {f.name!r} must be {_RANGES[f.name][1]}, got {value!r}"
+            )
+        if isinstance(value, int | float) and not math.isfinite(value):
+            raise ValueError(f"config field {f.name!r} must be finite, got {value!r}")

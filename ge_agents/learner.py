@@ -1,0 +1,274 @@
+"""Algorithm 1 of the paper, written once, for S seeds trained in lockstep.
+
+An agent is three choices (Section 5): a return distribution Z_theta(s, a) (``ge_agents.returns``),
+a parameter distribution q_phi(theta) (``ge_agents.posteriors``) and an acting rule. The
+``Learner`` composes them with a replay buffer and a target copy; ``ge_agents.algorithms`` names
+the choices. Every tensor carries a leading seed axis S, every seed owns a ``np.random.Generator``
+and a ``torch.Generator`` derived from its seed alone, and the per-seed losses are summed, so
+seed s follows the same run whichever seeds share its batch (up to float rounding of batched
+matrix products). Adam is elementwise, so summing the losses keeps the seeds' updates apart.
+
+Deviations from the paper, each with its reason:
+
+1. The target network is synced every ``target_update_period`` env steps after that step's
+   gradient step (Algorithm 2, lines 13-14); before ``learning_starts`` no gradient step is taken.
+2. Bootstrapped DQN acts greedily on the mean of its heads when ``explore=False``; the paper
+   does not say how to evaluate an ensemble, and the mean is deterministic.
+3. GE's entropy is divided by the replay size |B| (SPEC 3): eq. (7) sums the NLL over B and
+   the minibatch estimate of it is a mean, so both terms are scaled alike.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from ge_agents.buffers import ReplayBuffer
+from ge_agents.config import LearnerConfig
+from ge_agents.networks import QNetwork
+from ge_agents.posteriors import Noise
+
+if TYPE_CHECKING:
+    from ge_agents.algorithms import Algorithm
+
+STATE_FORMAT = 1
+
+
+def seed_streams(seed: int) -> tuple[np.random.Generator, torch.Generator]:
+    """Return the numpy and torch random streams of one seed, derived from it alone."""
+    numpy_seq, torch_seq = np.random.SeedSequence(seed).spawn(2)
+    generator = torch.Generator().manual_seed(int(torch_seq.generate_state(1, np.uint64)[0]))
+    return np.random.default_rng(numpy_seq), generator
+
+
+def _check_spaces(observation_space: gym.Space, action_space: gym.Space) -> tuple[int, int]:
+    """Return (obs_dim, num_actions), or raise ``ValueError`` for spaces the learner cannot use."""
+    if not isinstance(action_space, gym.spaces.Discrete):
+        raise ValueError(f"action_space must be gymnasium.spaces.Discrete, got {action_space}")
+    if not isinstance(observation_space, gym.spaces.Box):
+        raise ValueError(
+            f"observation_space must be gymnasium.spaces.Box, got {observation_space}"
+        )
+    return int(np.prod(observation_space.shape)), int(action_space.n)
+
+
+def _select_seeds(value: Any, index: int, num_seeds: int) -> Any:
+    """Slice every tensor with a leading seed axis to seed ``index`` (kept as an axis of 1)."""
+    if isinstance(value, dict):
+        return {k: _select_seeds(v, index, num_seeds) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_select_seeds(v, index, num_seeds) for v in value]
+    if isinstance(value, torch.Tensor) and value.ndim > 0 and value.shape[0] == num_seeds:
+        return value[index : index + 1].clone()
+    return value
+
+
+class Learner:
+    """S independent agents of one algorithm, trained in lockstep as one batched network.
+
+    With ``batched=False`` (one seed) ``act`` takes one observation and returns an int, and
+    ``observe`` takes scalars; with ``batched=True`` every argument has a leading axis of S.
+    """
+
+    def __init__(
+        self,
+        algorithm: Algorithm,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        config: LearnerConfig,
+        seeds: Sequence[int],
+        batched: bool,
+    ):
+        self.algorithm, self.config, self.seeds = algorithm, config, [int(s) for s in seeds]
+        self.batched, self.num_seeds = batched, len(self.seeds)
+        self.obs_dim, self.num_actions = _check_spaces(observation_space, action_space)
+        self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
+        self.num_heads = config.num_heads if algorithm.ensemble else 1
+        self.online = QNetwork(
+            algorithm.layer(config),
+            self.obs_dim,
+            self.num_actions,
+            config.hidden_sizes,
+            self.generators,
+            config.rho,
+            self.num_heads,
+        )
+        self.target = copy.deepcopy(self.online).requires_grad_(False)
+        self.optimizer = torch.optim.Adam(
+            self.online.parameters(), lr=config.learning_rate, fused=True
+        )
+        self.returns = algorithm.returns(config)
+        self.buffer = ReplayBuffer(
+            self.num_seeds, config.buffer_size, self.obs_dim, self.num_heads
+        )
+        self.env_steps, self.updates = 0, 0
+        self.heads = np.zeros(self.num_seeds, dtype=np.int64)
+        self._start_episodes(np.arange(self.num_seeds))
+
+    # ---- acting -------------------------------------------------------------------------------
+
+    def _acting_noise(self, explore: bool) -> Noise:
+        """Theta for acting: the mean in evaluation, else a fresh or an episode-held draw."""
+        if not explore:
+            return Noise.MEAN
+        return Noise.HELD if self.config.resample == "episode" else Noise.SAMPLE
+
+    @torch.no_grad()
+    def q_values(self, obs, explore: bool = True) -> np.ndarray:
+        """Action values the acting rule reads, shape (S, A) (or (A,) unbatched).
+
+        With ``explore=True`` they come from theta ~ q (held for the episode if
+        ``resample="episode"``) and, for an ensemble, the episode's head; with ``explore=False``
+        from the mean of q (and the mean of the heads). Draws noise only when exploring.
+        """
+        obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
+        q = self.online(obs, self._acting_noise(explore), self.generators)[:, 0]  # (S, K, A)
+        if explore:
+            q = q[torch.arange(self.num_seeds), torch.from_numpy(self.heads)]
+        else:
+            q = q.mean(dim=1)
+        q = q.numpy()
+        return q if self.batched else q[0]
+
+    def act(self, obs, explore: bool = True):
+        """Pick actions by the algorithm's acting rule; greedy on the mean if not ``explore``."""
+        actions = np.atleast_2d(self.q_values(obs, explore)).argmax(axis=-1)
+        if explore and self.algorithm.epsilon_greedy:
+            for s, rng in enumerate(self.rngs):
+                explores, random_action = (
+                    rng.random() < self.config.epsilon,
+                    rng.integers(self.num_actions),
+                )
+                if explores:
+                    actions[s] = random_action
+        return actions if self.batched else int(actions[0])
+
+    def _start_episodes(self, seeds: np.ndarray) -> None:
+        """Draw each listed seed's head (ensemble) and held theta (``resample="episode"``)."""
+        if self.algorithm.ensemble:
+            for s in seeds:
+                self.heads[s] = self.rngs[s].integers(self.num_heads)
+        if self.config.resample == "episode":
+            self.online.resample(torch.as_tensor(seeds), self.generators)
+
+    # ---- learning -----------------------------------------------------------------------------
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        """Store one transition per seed; a finished episode redraws that seed's head or theta."""
+        S = self.num_seeds
+        if self.algorithm.ensemble:
+            mask = np.stack(
+                [rng.random(self.num_heads) < self.config.mask_prob for rng in self.rngs]
+            )
+        else:
+            mask = np.ones((S, 1))
+        self.buffer.add(
+            obs=np.asarray(obs, dtype=np.float32).reshape(S, -1),
+            action=np.asarray(action, dtype=np.int64).reshape(S),
+            reward=np.asarray(reward, dtype=np.float32).reshape(S),
+            next_obs=np.asarray(next_obs, dtype=np.float32).reshape(S, -1),
+            terminated=np.asarray(terminated, dtype=np.float32).reshape(S),
+            mask=mask,
+        )
+        self.env_steps += 1
+        done = np.logical_or(terminated, truncated).reshape(S)
+        if done.any():
+            self._start_episodes(np.flatnonzero(done))
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The algorithm's loss per seed, shape (S,), on a minibatch of shape (S, B, ...).
+
+        theta_j ~ q_phi for each element (local reparameterization), theta-_j ~ q_phi- for its
+        target, a' greedy w.r.t. Q_theta-_j(s'_j, .), and
+        x_j = r_j + gamma (1 - terminated_j) (Q_theta-_j(s'_j, a') + noise).
+        """
+        q_all = self.online(batch["obs"], Noise.SAMPLE, self.generators)  # (S, B, K, A)
+        index = batch["action"][:, :, None, None].expand(-1, -1, self.num_heads, 1)
+        q = q_all.gather(-1, index).squeeze(-1)  # (S, B, K)
+        with torch.no_grad():
+            next_q = self.target(batch["next_obs"], Noise.SAMPLE, self.generators).amax(dim=-1)
+            noise = self.returns.target_noise(tuple(next_q.shape[1:]), self.generators)
+            bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
+            target = batch["reward"][..., None] + bootstrap * (next_q + noise)
+        scale = self.config.entropy_scale
+        scale = 1.0 / len(self.buffer) if scale is None else scale
+        return self.returns.loss(q, target, batch["mask"], self.online.entropy(), scale)
+
+    def update(self) -> dict[str, float]:
+        """Take one gradient step (once ``learning_starts`` transitions are stored).
+
+        Returns ``{"loss": mean over seeds}`` after a step, else ``{}``; syncs the target every
+        ``target_update_period`` env steps.
+        """
+        stats: dict[str, float] = {}
+        if len(self.buffer) >= max(self.config.learning_starts, 1):
+            sample = self.buffer.sample(self.config.batch_size, self.rngs)
+            batch = {k: torch.from_numpy(v) for k, v in sample.items()}
+            loss = self.loss(batch)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.sum().backward()
+            self.optimizer.step()
+            self.updates += 1
+            stats["loss"] = float(loss.detach().mean())
+        if self.env_steps % self.config.target_update_period == 0:
+            self.sync_target()
+        return stats
+
+    def sync_target(self) -> None:
+        """Hard copy phi- <- phi."""
+        self.target.load_state_dict(self.online.state_dict())
+
+    # ---- saving -------------------------------------------------------------------------------
+
+    def state(self, seed_index: int | None = None) -> dict[str, Any]:
+        """Everything ``load`` restores (not the replay buffer), optionally for one seed only."""
+        state = {
+            "format": STATE_FORMAT,
+            "algorithm": self.algorithm.name,
+            "config": dataclasses.asdict(self.config),
+            "seeds": self.seeds,
+            "spaces": [self.obs_dim, self.num_actions],
+            "counters": [self.env_steps, self.updates],
+            "heads": torch.from_numpy(self.heads.copy()),
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+        }
+        if seed_index is None:
+            return copy.deepcopy(state)
+        state = _select_seeds(state, seed_index, self.num_seeds)
+        state["seeds"] = [self.seeds[seed_index]]
+        return state
+
+    def save(self, path, seed_index: int | None = None) -> None:
+        """Write ``state(seed_index)`` to ``path`` with ``torch.save``."""
+        torch.save(self.state(seed_index), path)
+
+    def load(self, path) -> None:
+        """Restore a saved state of the same algorithm and shape (``weights_only=True``)."""
+        state = torch.load(path, weights_only=True)
+        expected = {
+            "algorithm": self.algorithm.name,
+            "spaces": [self.obs_dim, self.num_actions],
+            "num_seeds": self.num_seeds,
+        }
+        found = {
+            "algorithm": state["algorithm"],
+            "spaces": state["spaces"],
+            "num_seeds": len(state["seeds"]),
+        }
+        if found != expected:
+            raise ValueError(f"{path} holds {found}, this agent is {expected}")
+        if state["config"] != dataclasses.asdict(self.config):
+            raise ValueError(f"{path} was saved with config {state['config']}")
+        self.online.load_state_dict(state["online"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.env_steps, self.updates = state["counters"]
+        self.heads = state["heads"].numpy().copy()

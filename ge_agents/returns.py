@@ -1,0 +1,72 @@
+"""Return distributions Z_theta(s, a) and the losses they imply, as pure tensor functions.
+
+Shapes: ``q`` and ``target`` are (S, B, K) (seeds, minibatch, heads); ``mask`` is (S, B, K) with
+1 where head k trains on transition b; losses are per seed, shape (S,).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ge_agents.posteriors import per_seed_normal
+
+
+def squared_td_loss(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean over minibatch and heads of (Q - x)^2, where ``mask`` is 1 (DQN's loss)."""
+    return ((q - target).square() * mask).sum(dim=(1, 2)) / mask.sum(dim=(1, 2)).clamp(min=1)
+
+
+def gaussian_nll_loss(
+    q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, sigma: float
+) -> torch.Tensor:
+    """Mean of (Q - x)^2 / (2 sigma^2): the NLL of x under N(Q, sigma^2), up to a constant."""
+    return squared_td_loss(q, target, mask) / (2 * sigma**2)
+
+
+def ge_loss(
+    q: torch.Tensor,
+    target: torch.Tensor,
+    mask: torch.Tensor,
+    sigma: float,
+    entropy: torch.Tensor,
+    entropy_scale: float,
+) -> torch.Tensor:
+    """GE's loss, the minibatch estimate of eq. (7) divided by |B| (SPEC 3 "GE details").
+
+    ``mean_j (Q_theta_j(s_j, a_j) - x_j)^2 / (2 sigma^2) - entropy_scale * H(q_phi)``, with the
+    theta_j already drawn into ``q`` and ``entropy`` of shape (S,); ``entropy_scale`` = 1 / |B|.
+    """
+    return gaussian_nll_loss(q, target, mask, sigma) - entropy_scale * entropy
+
+
+@dataclass(frozen=True)
+class PointReturn:
+    """Z(s, a) = delta(Q(s, a)): the squared TD error, targets without noise."""
+
+    def loss(self, q, target, mask, entropy, entropy_scale) -> torch.Tensor:
+        """Squared TD error per seed; a point return ignores the entropy."""
+        return squared_td_loss(q, target, mask)
+
+    def target_noise(self, shape, generators) -> torch.Tensor | float:
+        """No noise: x = r + gamma Q(s', a')."""
+        return 0.0
+
+
+@dataclass(frozen=True)
+class GaussianReturn:
+    """Z(s, a) = N(Q(s, a), sigma^2) with fixed sigma (Section 4.3)."""
+
+    sigma: float
+    noisy_targets: bool = True
+
+    def loss(self, q, target, mask, entropy, entropy_scale) -> torch.Tensor:
+        """GE's loss per seed."""
+        return ge_loss(q, target, mask, self.sigma, entropy, entropy_scale)
+
+    def target_noise(self, shape, generators) -> torch.Tensor | float:
+        """Return sigma * eps, eps ~ N(0, 1) per seed from its generator: a sample of Z(s', a')."""
+        if not self.noisy_targets:
+            return 0.0
+        return self.sigma * per_seed_normal(generators, shape)
