@@ -1,8 +1,9 @@
 """Parameter distributions q_phi(theta), as batched linear layers with a leading seed axis.
 
-Every layer maps inputs of shape (S, B, in) to (S, B, out), where S is the number of seeds
-trained in lockstep; its parameters carry the same leading S axis, so seed s only ever reads
-slice s. A layer is asked for one of three kinds of forward pass (``Noise``):
+A layer maps inputs of shape (S, B, in) to (S, B, out), where S is the number of seeds trained in
+lockstep. It owns no parameters: it declares the shapes of its part of phi (``shapes``), draws
+their initial values (``initial``), and reads them from a dict of views of the network's flat phi
+(see ``ge_agents.networks``). A forward pass uses one of three thetas (``Noise``):
 
 - ``MEAN``: theta = the mean of q (greedy evaluation, ``explore=False``).
 - ``SAMPLE``: a fresh theta ~ q. The independent Gaussian draws one per minibatch element through
@@ -27,6 +28,7 @@ from torch.nn import functional as F
 
 FACTORIZED_SIGMA0 = 0.5  # Fortunato et al. (2018), Section 3.1
 LOG_2PI_E = math.log(2 * math.pi * math.e)
+Params = dict[str, torch.Tensor]
 
 
 class Noise(enum.Enum):
@@ -42,57 +44,65 @@ def per_seed_normal(generators: Sequence[torch.Generator], shape: tuple[int, ...
     return torch.stack([torch.randn(shape, generator=g) for g in generators])
 
 
-def _uniform_init(num_seeds: int, shape: tuple[int, ...], fan_in: int, generators) -> torch.Tensor:
-    """PyTorch's default Linear init, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), seed by seed."""
+def _uniform(shape: tuple[int, ...], fan_in: int, generator: torch.Generator) -> torch.Tensor:
+    """PyTorch's default Linear init, U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
     bound = 1.0 / math.sqrt(fan_in)
-    slices = [torch.empty(shape).uniform_(-bound, bound, generator=g) for g in generators]
-    return torch.stack(slices) if slices else torch.empty(num_seeds, *shape)
+    return torch.empty(shape).uniform_(-bound, bound, generator=generator)
 
 
 class DiracLinear(nn.Module):
     """q(theta) = delta(theta - phi): a plain linear layer (DQN, Bootstrapped DQN)."""
 
-    def __init__(self, in_features: int, out_features: int, generators, rho: float = 0.0):
+    def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float = 0.0):
         super().__init__()
-        S = len(generators)
-        self.weight = nn.Parameter(
-            _uniform_init(S, (in_features, out_features), in_features, generators)
-        )
-        self.bias = nn.Parameter(_uniform_init(S, (1, out_features), in_features, generators))
+        self.in_features, self.out_features = in_features, out_features
 
-    def forward(self, x: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """Per-seed shapes of this layer's part of phi."""
+        return {"weight": (self.in_features, self.out_features), "bias": (1, self.out_features)}
+
+    def initial(self, name: str, generator: torch.Generator) -> torch.Tensor:
+        """PyTorch's default initial value of one seed's ``name``."""
+        return _uniform(self.shapes()[name], self.in_features, generator)
+
+    def forward(self, p: Params, x: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
         """Return x W + b for inputs of shape (S, B, in)."""
-        return torch.baddbmm(self.bias, x, self.weight)
+        return torch.baddbmm(p["bias"], x, p["weight"])
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Nothing to draw: theta = phi."""
 
-    def entropy(self) -> torch.Tensor:
+    def entropy(self, p: Params) -> torch.Tensor:
         """Zero per seed: a Dirac delta has no differential entropy to reward (shape (S,))."""
-        return self.weight.new_zeros(self.weight.shape[0])
+        return p["weight"].new_zeros(p["weight"].shape[0])
 
 
-class GaussianLinear(nn.Module):
+class GaussianLinear(DiracLinear):
     """Independent Gaussian per weight, N(mu, softplus(rho)^2) (GE; NoisyNet ``independent``)."""
 
-    def __init__(self, in_features: int, out_features: int, generators, rho: float):
-        super().__init__()
-        S = len(generators)
-        self.weight_mu = nn.Parameter(
-            _uniform_init(S, (in_features, out_features), in_features, generators)
-        )
-        self.bias_mu = nn.Parameter(_uniform_init(S, (1, out_features), in_features, generators))
-        self.weight_rho = nn.Parameter(torch.full((S, in_features, out_features), float(rho)))
-        self.bias_rho = nn.Parameter(torch.full((S, 1, out_features), float(rho)))
-        self.register_buffer("weight_eps", torch.zeros(S, in_features, out_features))
-        self.register_buffer("bias_eps", torch.zeros(S, 1, out_features))
+    def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float):
+        super().__init__(in_features, out_features, num_seeds)
+        self.rho = float(rho)
+        self.register_buffer("weight_eps", torch.zeros(num_seeds, in_features, out_features))
+        self.register_buffer("bias_eps", torch.zeros(num_seeds, 1, out_features))
 
-    def forward(self, x: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """Per-seed shapes: a mean and a rho for each weight and bias."""
+        weight, bias = (self.in_features, self.out_features), (1, self.out_features)
+        return {"weight_mu": weight, "bias_mu": bias, "weight_rho": weight, "bias_rho": bias}
+
+    def initial(self, name: str, generator: torch.Generator) -> torch.Tensor:
+        """Means as PyTorch's default init; every rho at the configured ``rho``."""
+        if name.endswith("_rho"):
+            return torch.full(self.shapes()[name], self.rho)
+        return _uniform(self.shapes()[name], self.in_features, generator)
+
+    def forward(self, p: Params, x: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
         """Return the layer's outputs under ``noise`` for inputs of shape (S, B, in)."""
-        mean = torch.baddbmm(self.bias_mu, x, self.weight_mu)
+        mean = torch.baddbmm(p["bias_mu"], x, p["weight_mu"])
         if noise is Noise.MEAN:
             return mean
-        weight_sigma, bias_sigma = F.softplus(self.weight_rho), F.softplus(self.bias_rho)
+        weight_sigma, bias_sigma = F.softplus(p["weight_rho"]), F.softplus(p["bias_rho"])
         if noise is Noise.HELD:
             return mean + torch.baddbmm(
                 bias_sigma * self.bias_eps, x, weight_sigma * self.weight_eps
@@ -107,11 +117,11 @@ class GaussianLinear(nn.Module):
             self.weight_eps[s] = torch.randn(self.weight_eps.shape[1:], generator=generators[s])
             self.bias_eps[s] = torch.randn(self.bias_eps.shape[1:], generator=generators[s])
 
-    def entropy(self) -> torch.Tensor:
-        """H(q) per seed, sum over weights of log(sigma) + log(2 pi e) / 2 (shape (S,))."""
-        log_sigma = [F.softplus(rho).log().flatten(1) for rho in (self.weight_rho, self.bias_rho)]
-        log_sigma = torch.cat(log_sigma, dim=1)
-        return log_sigma.sum(dim=1) + 0.5 * LOG_2PI_E * log_sigma.shape[1]
+    def entropy(self, p: Params) -> torch.Tensor:
+        """H(q) per seed: the sum over weights of log(sigma) + log(2 pi e) / 2, shape (S,)."""
+        log_sigmas = [F.softplus(p[name]).log().flatten(1) for name in ("weight_rho", "bias_rho")]
+        count = sum(t.shape[1] for t in log_sigmas)
+        return sum(t.sum(dim=1) for t in log_sigmas) + 0.5 * LOG_2PI_E * count
 
 
 def _signed_sqrt(x: torch.Tensor) -> torch.Tensor:
@@ -119,27 +129,28 @@ def _signed_sqrt(x: torch.Tensor) -> torch.Tensor:
     return x.sign() * x.abs().sqrt()
 
 
-class FactorizedLinear(nn.Module):
+class FactorizedLinear(DiracLinear):
     """Fortunato et al.'s factorized Gaussian noise: eps_ij = f(eps_i) f(eps_j) (NoisyNet).
 
-    The std parameters are learned directly and start at sigma_0 / sqrt(in), sigma_0 = 0.5, as in
-    the NoisyNet paper; ``rho`` is not used.
+    The stds are learned directly and start at sigma_0 / sqrt(in), sigma_0 = 0.5, as in the
+    NoisyNet paper; ``rho`` is not used.
     """
 
-    def __init__(self, in_features: int, out_features: int, generators, rho: float = 0.0):
-        super().__init__()
-        S = len(generators)
-        bound = 1.0 / math.sqrt(in_features)
-        self.weight_mu = nn.Parameter(
-            _uniform_init(S, (in_features, out_features), in_features, generators)
-        )
-        self.bias_mu = nn.Parameter(_uniform_init(S, (1, out_features), in_features, generators))
-        self.weight_sigma = nn.Parameter(
-            torch.full((S, in_features, out_features), FACTORIZED_SIGMA0 * bound)
-        )
-        self.bias_sigma = nn.Parameter(torch.full((S, 1, out_features), FACTORIZED_SIGMA0 * bound))
-        self.register_buffer("in_eps", torch.zeros(S, 1, in_features))
-        self.register_buffer("out_eps", torch.zeros(S, 1, out_features))
+    def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float = 0.0):
+        super().__init__(in_features, out_features, num_seeds)
+        self.register_buffer("in_eps", torch.zeros(num_seeds, 1, in_features))
+        self.register_buffer("out_eps", torch.zeros(num_seeds, 1, out_features))
+
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """Per-seed shapes: a mean and a std for each weight and bias."""
+        weight, bias = (self.in_features, self.out_features), (1, self.out_features)
+        return {"weight_mu": weight, "bias_mu": bias, "weight_sigma": weight, "bias_sigma": bias}
+
+    def initial(self, name: str, generator: torch.Generator) -> torch.Tensor:
+        """Means as PyTorch's default init; stds sigma_0 / sqrt(in)."""
+        if name.endswith("_sigma"):
+            return torch.full(self.shapes()[name], FACTORIZED_SIGMA0 / math.sqrt(self.in_features))
+        return _uniform(self.shapes()[name], self.in_features, generator)
 
     def _draw(self, generators) -> tuple[torch.Tensor, torch.Tensor]:
         """One factorized noise per seed: f(eps_in) of shape (S, 1, in), f(eps_out) (S, 1, out)."""
@@ -147,15 +158,14 @@ class FactorizedLinear(nn.Module):
         out_eps = per_seed_normal(generators, tuple(self.out_eps.shape[1:]))
         return _signed_sqrt(in_eps), _signed_sqrt(out_eps)
 
-    def forward(self, x: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
+    def forward(self, p: Params, x: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
         """Return x (mu + sigma * f_in f_out^T) + b, computed without forming the noise matrix."""
-        mean = torch.baddbmm(self.bias_mu, x, self.weight_mu)
+        mean = torch.baddbmm(p["bias_mu"], x, p["weight_mu"])
         if noise is Noise.MEAN:
             return mean
-        in_eps, out_eps = (
-            (self.in_eps, self.out_eps) if noise is Noise.HELD else self._draw(generators)
-        )
-        return mean + torch.baddbmm(self.bias_sigma, x * in_eps, self.weight_sigma) * out_eps
+        held = noise is Noise.HELD
+        in_eps, out_eps = (self.in_eps, self.out_eps) if held else self._draw(generators)
+        return mean + torch.baddbmm(p["bias_sigma"], x * in_eps, p["weight_sigma"]) * out_eps
 
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
@@ -164,6 +174,6 @@ class FactorizedLinear(nn.Module):
             in_eps, out_eps = self._draw([generators[s]])
             self.in_eps[s], self.out_eps[s] = in_eps[0], out_eps[0]
 
-    def entropy(self) -> torch.Tensor:
+    def entropy(self, p: Params) -> torch.Tensor:
         """Zero per seed: NoisyNet's loss has no entropy term (shape (S,))."""
-        return self.weight_mu.new_zeros(self.weight_mu.shape[0])
+        return p["weight_mu"].new_zeros(p["weight_mu"].shape[0])

@@ -1,0 +1,68 @@
+"""Seeds alone decide a run: no global RNG, same seed same run, batch-mates change nothing."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import ge_envs  # noqa: F401
+from ge_agents import ALGORITHMS, make_agent
+from tests.ge_agents.helpers import chain_agent, run_steps
+
+LOCKSTEP_STEPS = 2000
+
+
+def run_lockstep(algorithm, seeds, steps, n=10):
+    """Train seeds in lockstep on their own chains; return actions of shape (steps, S)."""
+    envs = [gym.make("ChainMDP-v0", n=n) for _ in seeds]
+    agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, seed=seeds)
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)])
+    history = []
+    for _ in range(steps):
+        actions = agent.act(obs)
+        results = [env.step(a) for env, a in zip(envs, actions, strict=True)]
+        next_obs = np.stack([r[0] for r in results])
+        terminated, truncated = (np.array([r[i] for r in results]) for i in (2, 3))
+        agent.observe(obs, actions, [r[1] for r in results], next_obs, terminated, truncated)
+        agent.update()
+        for i in np.flatnonzero(terminated | truncated):
+            next_obs[i] = envs[i].reset()[0]
+        obs = next_obs
+        history.append(actions)
+    return np.array(history), agent
+
+
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_a_run_leaves_numpy_and_torch_global_rng_untouched(algorithm):
+    np_state, torch_state = np.random.get_state(), torch.get_rng_state()
+    agent, env = chain_agent(algorithm, learning_starts=20)
+    run_steps(agent, env, 100)
+    assert np.array_equal(np.random.get_state()[1], np_state[1])
+    assert torch.equal(torch.get_rng_state(), torch_state)
+
+
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_same_seed_twice_gives_identical_actions_and_parameters(algorithm):
+    runs = []
+    for _ in range(2):
+        agent, env = chain_agent(algorithm, seed=7, learning_starts=50)
+        runs.append((run_steps(agent, env, 300), [p.detach() for p in agent.online.parameters()]))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    for a, b in zip(runs[0][1], runs[1][1], strict=True):
+        assert torch.equal(a, b)
+
+
+def test_different_seeds_give_different_initial_parameters():
+    a, _ = chain_agent("ge", seed=0)
+    b, _ = chain_agent("ge", seed=1)
+    assert not torch.equal(next(a.online.parameters()), next(b.online.parameters()))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_seed_alone_and_in_a_lockstep_batch_of_4_give_the_same_run(algorithm):
+    alone_actions, alone = run_lockstep(algorithm, [3], LOCKSTEP_STEPS)
+    batch_actions, batch = run_lockstep(algorithm, [1, 3, 5, 6], LOCKSTEP_STEPS)
+    np.testing.assert_array_equal(alone_actions[:, 0], batch_actions[:, 1])
+    for a, b in zip(alone.online.parameters(), batch.online.parameters(), strict=True):
+        torch.testing.assert_close(a[0], b[1], atol=1e-4, rtol=0)
