@@ -75,16 +75,18 @@ def train_lockstep(
     eval_episodes: int = 0,
     episodes_per_iteration: int = EPISODES_PER_ITERATION,
     progress: bool = True,
+    stop: Callable[[], bool] | None = None,
 ) -> list[dict[str, Any]]:
     """Train ``agent`` (batched, S seeds) for ``episodes`` episodes per seed.
 
     Env i is reset with ``env_seeds[i]`` once, then unseeded. After every
     ``episodes_per_iteration`` training episodes of a seed, ``eval_episodes`` greedy episodes
     (``explore=False``) run on ``eval_envs[i]`` (seeded with ``env_seeds[i]`` on first use);
-    they draw no randomness from the agent and change nothing in it.
+    they draw no randomness from the agent and change nothing in it. ``stop()``, checked after
+    every lockstep step, ends training early.
 
     Returns:
-        Each seed's final agent state (``Learner.state(i)``), taken when it finished.
+        Each seed's final agent state (``Learner.state(i)``), taken when it finished (or stopped).
     """
     if not agent.batched:
         raise ValueError("train_lockstep needs a batched agent: make_agent(..., seed=[...])")
@@ -113,7 +115,7 @@ def train_lockstep(
             )
             on_episode(record)
 
-    while any(final is None for final in finals):
+    while any(final is None for final in finals) and not (stop and stop()):
         actions = agent.act(obs)
         steps = [env.step(a) for env, a in zip(envs, actions, strict=True)]
         next_obs = np.stack([step[0] for step in steps])
@@ -149,7 +151,7 @@ def train_lockstep(
             returns[i], lengths[i] = 0.0, 0
         obs = next_obs
     bar.close()
-    return finals
+    return [agent.state(i) if final is None else final for i, final in enumerate(finals)]
 
 
 def result_row(

@@ -1,0 +1,63 @@
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from ge_agents.cli import main
+from ge_agents.training import RESULT_COLUMNS
+
+
+def test_ge_train_on_the_chain_writes_csvs_agents_and_a_summary_per_seed(tmp_path, capsys):
+    argv = ["ge", "ChainMDP-v0", "--env-kwargs", "n=5", "--seeds", "0", "2", "--episodes", "6"]
+    argv += [
+        "--set",
+        "learning_starts=20",
+        "hidden_sizes=(16,)",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines[:2]] == ["seed 0", "seed 2"]
+    assert "6 episodes" in lines[0] and "greedy return" in lines[0]
+    for seed in (0, 2):
+        with open(tmp_path / f"seed-{seed}.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert tuple(rows[0]) == RESULT_COLUMNS
+        assert [int(r["episode"]) for r in rows] == list(range(6))
+        assert {r["seed"] for r in rows} == {str(seed)}
+        assert all(int(r["length"]) == 14 for r in rows)  # n + 9
+        assert all(r["metric"] == r["return"] for r in rows)  # the chain's metric is the return
+        assert int(rows[-1]["env_steps"]) == 6 * 14
+        assert (tmp_path / f"seed-{seed}.pt").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["c52", "ChainMDP-v0"], "unknown algorithm 'c52'"),
+        (["ge", "Chain-v9"], "unknown env ID 'Chain-v9'"),
+        (["ge", "ChainMDP-v0", "--set", "lr=0.1"], "unknown config field 'lr'"),
+        (
+            ["ge", "ChainMDP-v0", "--set", "learning_rate"],
+            "--set expects key=value, got 'learning_rate'",
+        ),
+        (["ge", "ChainMDP-v0", "--set", "batch_size=big"], "batch_size' must be of type int"),
+        (["ge", "ChainMDP-v0", "--env-kwargs", "n=2"], "n must be an integer >= 3"),
+        (["ge", "ChainMDP-v0", "--episodes", "0"], "--episodes must be >= 1"),
+        (["ge", "ChainMDP-v0", "--seeds", "x"], "argument --seeds: invalid int value"),
+        (["ge"], "the following arguments are required: env_id"),
+    ],
+)
+def test_bad_arguments_exit_non_zero_with_one_line_and_no_traceback(argv, message, tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "ge_agents.cli", *argv, "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert result.stdout == ""
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    assert message in result.stderr

@@ -1,0 +1,95 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from ge_agents import LearnerConfig, make_agent
+from tests.ge_agents.helpers import chain_agent, run_steps
+
+
+def test_defaults_are_the_first_authors():
+    config = LearnerConfig()
+    assert (config.learning_rate, config.batch_size, config.gamma) == (1e-3, 64, 0.99)
+    assert (config.learning_starts, config.target_update_period) == (500, 100)
+    assert config.hidden_sizes == (100, 100) and config.sigma == 0.1
+    assert float(torch.nn.functional.softplus(torch.tensor(config.rho))) == pytest.approx(0.017)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.sigma = 1.0
+
+
+def test_unknown_field_is_an_error_naming_it_and_the_allowed_fields():
+    with pytest.raises(
+        ValueError, match=r"unknown config field 'lr'; allowed fields: .*learning_rate"
+    ):
+        LearnerConfig.from_dict({"lr": 1e-3})
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("batch_size", 6.5, "batch_size' must be of type int"),
+        ("learning_rate", "fast", "learning_rate' must be of type float"),
+        ("hidden_sizes", (64, "x"), "hidden_sizes' must be of type"),
+        ("noise", "gaussian", r"noise' must be one of \('independent', 'factorized'\)"),
+        ("resample", "never", "resample' must be one of"),
+        ("gamma", 1.5, r"gamma' must be in \[0, 1\]"),
+        ("sigma", 0.0, "sigma' must be > 0"),
+        ("target_noise", 1, "target_noise' must be of type bool"),
+    ],
+)
+def test_ill_typed_or_out_of_range_field_is_an_error_naming_it(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        LearnerConfig.from_dict({field: value})
+
+
+def test_make_agent_rejects_unknown_algorithm_and_continuous_actions():
+    _, env = chain_agent("dqn")
+    with pytest.raises(
+        ValueError, match=r"algorithm must be one of \['bdqn', 'dqn', 'ge', 'noisynet'\]"
+    ):
+        make_agent("c52", env.observation_space, env.action_space)
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="action_space must be gymnasium.spaces.Discrete"):
+        make_agent("ge", env.observation_space, gym.spaces.Box(-1, 1, (1,)))
+
+
+@pytest.mark.parametrize("algorithm", ["dqn", "noisynet", "ge", "bdqn"])
+def test_save_load_round_trip_gives_identical_greedy_actions(algorithm, tmp_path, monkeypatch):
+    agent, env = chain_agent(algorithm, learning_starts=50)
+    run_steps(agent, env, 200)
+    path = tmp_path / "agent.pt"
+    agent.save(path)
+    calls = []
+    original = torch.load
+    monkeypatch.setattr(torch, "load", lambda *a, **k: calls.append(k) or original(*a, **k))
+    restored, _ = chain_agent(algorithm, learning_starts=50, seed=99)
+    restored.load(path)
+    assert calls == [{"weights_only": True}]
+    observations = np.tril(np.ones((10, 10), dtype=np.float32))  # every thermometer state
+    for obs in observations:
+        assert restored.act(obs, explore=False) == agent.act(obs, explore=False)
+        np.testing.assert_array_equal(restored.q_values(obs, False), agent.q_values(obs, False))
+
+
+def test_load_refuses_a_state_of_another_algorithm(tmp_path):
+    agent, _ = chain_agent("dqn")
+    agent.save(tmp_path / "dqn.pt")
+    other, _ = chain_agent("ge")
+    with pytest.raises(ValueError, match="holds .*'algorithm': 'dqn'"):
+        other.load(tmp_path / "dqn.pt")
+
+
+def test_one_seed_of_a_lockstep_agent_saves_as_a_single_agent(tmp_path):
+    import gymnasium as gym
+
+    env = gym.make("ChainMDP-v0", n=10)
+    batch = make_agent("ge", env.observation_space, env.action_space, seed=[4, 5, 6])
+    batch.save(tmp_path / "seed-5.pt", seed_index=1)
+    single = make_agent("ge", env.observation_space, env.action_space, seed=5)
+    single.load(tmp_path / "seed-5.pt")
+    obs = np.tril(np.ones((10, 10), dtype=np.float32))[3]
+    np.testing.assert_array_equal(
+        single.q_values(obs, False), batch.q_values(np.stack([obs] * 3), False)[1]
+    )
