@@ -100,6 +100,7 @@ class Learner:
             self.num_heads,
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
+        self._cache_target_params()
         self.optimizer = torch.optim.Adam(
             self.online.parameters(), lr=config.learning_rate, fused=True
         )
@@ -188,17 +189,19 @@ class Learner:
         target, a' greedy w.r.t. Q_theta-_j(s'_j, .), and
         x_j = r_j + gamma (1 - terminated_j) (Q_theta-_j(s'_j, a') + noise).
         """
-        q_all = self.online(batch["obs"], Noise.SAMPLE, self.generators)  # (S, B, K, A)
+        q_all, entropy = self.online.evaluate(batch["obs"], Noise.SAMPLE, self.generators)
         index = batch["action"][:, :, None, None].expand(-1, -1, self.num_heads, 1)
         q = q_all.gather(-1, index).squeeze(-1)  # (S, B, K)
         with torch.no_grad():
-            next_q = self.target(batch["next_obs"], Noise.SAMPLE, self.generators).amax(dim=-1)
+            next_obs = batch["next_obs"]
+            next_q = self.target.q(self._target_params, next_obs, Noise.SAMPLE, self.generators)
+            next_q = next_q.amax(dim=-1)
             noise = self.returns.target_noise(tuple(next_q.shape[1:]), self.generators)
             bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
             target = batch["reward"][..., None] + bootstrap * (next_q + noise)
         scale = self.config.entropy_scale
         scale = 1.0 / len(self.buffer) if scale is None else scale
-        return self.returns.loss(q, target, batch["mask"], self.online.entropy(), scale)
+        return self.returns.loss(q, target, batch["mask"], entropy, scale)
 
     def update(self) -> dict[str, float]:
         """Take one gradient step (once ``learning_starts`` transitions are stored).
@@ -211,7 +214,7 @@ class Learner:
             sample = self.buffer.sample(self.config.batch_size, self.rngs)
             batch = {k: torch.from_numpy(v) for k, v in sample.items()}
             loss = self.loss(batch)
-            self.optimizer.zero_grad(set_to_none=True)
+            self.online.phi.grad = None  # zero_grad, without the optimizer's profiling hooks
             loss.sum().backward()
             self.optimizer.step()
             self.updates += 1
@@ -223,6 +226,12 @@ class Learner:
     def sync_target(self) -> None:
         """Hard copy phi- <- phi."""
         self.target.load_state_dict(self.online.state_dict())
+        self._cache_target_params()
+
+    @torch.no_grad()
+    def _cache_target_params(self) -> None:
+        """phi- changes only here, so its views and sigmas are computed once per sync."""
+        self._target_params = self.target.params()
 
     # ---- saving -------------------------------------------------------------------------------
 
@@ -269,6 +278,7 @@ class Learner:
             raise ValueError(f"{path} was saved with config {state['config']}")
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
+        self._cache_target_params()
         self.optimizer.load_state_dict(state["optimizer"])
         self.env_steps, self.updates = state["counters"]
         self.heads = state["heads"].numpy().copy()

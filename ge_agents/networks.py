@@ -1,11 +1,18 @@
 """The Q network: a ReLU MLP of posterior layers, batched over seeds, with K output heads.
 
 All of phi lives in one parameter of shape (S, P): row s is seed s's phi, as in the paper's
-notation, and the layers read views of it. One tensor makes the optimizer step one fused kernel
-and the target copy one copy. It also keeps the seeds apart bit for bit: elementwise kernels run
-SIMD code on whole blocks and scalar code on a tensor's tail, which round differently (Adam's
-fused kernel, exp and log), so each row is padded to a multiple of ``ROW_ALIGNMENT`` entries and
-a seed's entries sit at the same block positions whatever its place in the batch.
+notation, laid out as every layer's location entries, then every layer's scale entries, then
+zero padding. The layers read views of it. This shape is what makes the network fast and exact:
+
+- the optimizer step is one fused kernel, the target copy one copy, and one ``softplus`` maps
+  all the rhos of a forward pass to sigmas, which the entropy H(q) reuses;
+- one ``split`` per pass (not a slice per entry) keeps the backward pass to a few concatenations;
+- seeds stay apart bit for bit: elementwise kernels run SIMD code on whole blocks and scalar code
+  on a tensor's tail, which round differently (Adam's fused kernel, exp, log), so each row is
+  padded to a multiple of ``ROW_ALIGNMENT`` entries and a seed's entries sit at the same block
+  positions whatever its place in the batch (with one torch thread, as the package runs).
+
+The fresh normals of a ``SAMPLE`` pass are drawn for all layers in one call per seed.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from ge_agents.posteriors import Noise, Params
+from ge_agents.posteriors import Noise, Params, per_seed_normal
 
 ROW_ALIGNMENT = 64
 
@@ -41,46 +48,81 @@ class QNetwork(nn.Module):
     ):
         super().__init__()
         self.num_heads, self.num_actions, S = num_heads, num_actions, len(generators)
+        self.scale_transform = layer.scale_transform
+        self.entropy_of = layer.entropy
         sizes = [obs_dim, *hidden_sizes, num_heads * num_actions]
         self.layers = nn.ModuleList(
             layer(n_in, n_out, S, rho) for n_in, n_out in zip(sizes, sizes[1:], strict=False)
         )
-        self.layout: list[dict[str, tuple[int, tuple[int, ...]]]] = []
-        offset = 0
-        for each in self.layers:
-            entries = {}
-            for name, shape in each.shapes().items():
-                entries[name] = (offset, shape)
-                offset += math.prod(shape)
-            self.layout.append(entries)
-        width = -(-offset // ROW_ALIGNMENT) * ROW_ALIGNMENT
-        rows = [self._initial_row(g, width) for g in generators]
-        self.phi = nn.Parameter(torch.stack(rows) if rows else torch.zeros(0, width))
+        self.locs = [
+            (i, n, s) for i, m in enumerate(self.layers) for n, s in m.loc_shapes().items()
+        ]
+        self.scales = [
+            (i, n, s) for i, m in enumerate(self.layers) for n, s in m.scale_shapes().items()
+        ]
+        self.loc_sizes = [math.prod(shape) for _, _, shape in self.locs]
+        self.scale_sizes = [math.prod(shape) for _, _, shape in self.scales]
+        used = sum(self.loc_sizes) + sum(self.scale_sizes)
+        self.padding = -(-used // ROW_ALIGNMENT) * ROW_ALIGNMENT - used
+        self.phi = nn.Parameter(torch.stack([self._initial_row(g) for g in generators]))
 
-    def _initial_row(self, generator: torch.Generator, width: int) -> torch.Tensor:
-        """One seed's initial phi, drawn layer by layer from its generator, zero-padded."""
-        row = torch.zeros(width)
-        for each, entries in zip(self.layers, self.layout, strict=True):
-            for name, (start, shape) in entries.items():
-                row[start : start + math.prod(shape)] = each.initial(name, generator).flatten()
-        return row
+    def _initial_row(self, generator: torch.Generator) -> torch.Tensor:
+        """One seed's initial phi, drawn entry by entry from its generator, zero-padded."""
+        values = [
+            self.layers[i].initial(name, generator).flatten()
+            for i, name, _ in self.locs + self.scales
+        ]
+        return torch.cat([*values, torch.zeros(self.padding)])
 
-    def params(self, index: int) -> Params:
-        """Views of phi for layer ``index``, each of shape (S, *per-seed shape)."""
+    def params(self) -> tuple[list[Params], list[Params], torch.Tensor]:
+        """Views of phi: each layer's locations and (transformed) scales, and all scales (S, R)."""
         S = self.phi.shape[0]
-        return {
-            name: self.phi[:, start : start + math.prod(shape)].view(S, *shape)
-            for name, (start, shape) in self.layout[index].items()
-        }
+        loc, raw_scale, _ = self.phi.split(
+            [sum(self.loc_sizes), sum(self.scale_sizes), self.padding], dim=1
+        )
+        scale = raw_scale if self.scale_transform is None else self.scale_transform(raw_scale)
+        locs: list[Params] = [{} for _ in self.layers]
+        scales: list[Params] = [{} for _ in self.layers]
+        for views, entries, block, sizes in (
+            (locs, self.locs, loc, self.loc_sizes),
+            (scales, self.scales, scale, self.scale_sizes),
+        ):
+            for (i, name, shape), chunk in zip(entries, block.split(sizes, dim=1), strict=True):
+                views[i][name] = chunk.view(S, *shape)
+        return locs, scales, scale
 
-    def forward(self, obs: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
-        """Return action values of shape (S, B, K, A) under ``noise``."""
+    def _draw(self, noise: Noise, batch: int, generators) -> list[torch.Tensor | None]:
+        """Fresh normals for every layer of a ``SAMPLE`` pass, one draw per seed."""
+        shapes = [layer.noise_shape(batch) for layer in self.layers]
+        sizes = [math.prod(shape) for shape in shapes]
+        if noise is not Noise.SAMPLE or sum(sizes) == 0:
+            return [None] * len(self.layers)
+        flat = per_seed_normal(generators, (sum(sizes),))
+        S = flat.shape[0]
+        return [
+            chunk.view(S, *shape)
+            for chunk, shape in zip(flat.split(sizes, dim=1), shapes, strict=True)
+        ]
+
+    def q(self, params, obs: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
+        """Action values (S, B, K, A) of ``obs`` under ``noise``, from given ``params()``."""
+        locs, scales, _ = params
+        eps = self._draw(noise, obs.shape[1], generators)
         x = obs
         for i, layer in enumerate(self.layers):
-            x = layer(self.params(i), x, noise, generators)
+            x = layer(locs[i], scales[i], x, noise, eps[i])
             if i < len(self.layers) - 1:
                 x = torch.relu(x)
         return x.unflatten(-1, (self.num_heads, self.num_actions))
+
+    def forward(self, obs: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
+        """Return action values of shape (S, B, K, A) under ``noise``."""
+        return self.q(self.params(), obs, noise, generators)
+
+    def evaluate(self, obs, noise: Noise, generators) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return action values (S, B, K, A) and H(q_phi) per seed (S,), sharing one pass."""
+        params = self.params()
+        return self.q(params, obs, noise, generators), self.entropy_of(params[2])
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw a new held theta for the seeds whose index is in ``seeds``."""
@@ -89,4 +131,4 @@ class QNetwork(nn.Module):
 
     def entropy(self) -> torch.Tensor:
         """H(q_phi) per seed, shape (S,)."""
-        return sum(layer.entropy(self.params(i)) for i, layer in enumerate(self.layers))
+        return self.entropy_of(self.params()[2])

@@ -36,9 +36,9 @@ def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior():
         if step == 2000:  # anneal, so minibatch noise does not blur the optimum
             agent.optimizer.param_groups[0]["lr"] = 1e-3
         agent.update()
-    phi = agent.online.params(0)
-    means = phi["bias_mu"].detach().flatten().numpy()
-    stds = torch.nn.functional.softplus(phi["bias_rho"]).detach().flatten().numpy()
+    locs, scales, _ = agent.online.params()
+    means = locs[0]["bias_mu"].detach().flatten().numpy()
+    stds = scales[0]["bias_sigma"].detach().flatten().numpy()
     for arm, pulls in enumerate(PULLS):
         posterior_std = SIGMA / np.sqrt(pulls)
         assert stds[arm] == pytest.approx(posterior_std, rel=0.05)

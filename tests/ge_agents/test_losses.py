@@ -15,15 +15,18 @@ def softplus(x):
 
 def two_parameter_layer(mu_w, mu_b, rho_w, rho_b):
     """A 1 -> 1 Gaussian layer: the two parameters theta = (w, b) of Q(x) = w x + b."""
-    values = {"weight_mu": mu_w, "bias_mu": mu_b, "weight_rho": rho_w, "bias_rho": rho_b}
-    return GaussianLinear(1, 1, num_seeds=1, rho=0.0), {
-        name: torch.full((1, 1, 1), value) for name, value in values.items()
+    loc = {"weight_mu": torch.full((1, 1, 1), mu_w), "bias_mu": torch.full((1, 1, 1), mu_b)}
+    sigmas = torch.tensor([[softplus(rho_w), softplus(rho_b)]])  # all of a seed's sigmas, (S, R)
+    scale = {
+        "weight_sigma": sigmas[:, :1].view(1, 1, 1),
+        "bias_sigma": sigmas[:, 1:].view(1, 1, 1),
     }
+    return GaussianLinear(1, 1, num_seeds=1, rho=0.0), loc, scale, sigmas
 
 
 def test_ge_loss_equals_the_hand_computed_formula_for_two_parameters():
     mu_w, mu_b, rho_w, rho_b, sigma = 0.5, -0.2, -1.0, -2.0, 0.3
-    layer, p = two_parameter_layer(mu_w, mu_b, rho_w, rho_b)
+    layer, _, _, sigmas = two_parameter_layer(mu_w, mu_b, rho_w, rho_b)
     # Two minibatch elements with their own theta_j = mu + softplus(rho) * eps_j (by hand).
     x, targets = [1.0, -2.0], [0.7, 0.1]
     eps_w, eps_b = [0.3, -1.1], [0.8, 0.4]
@@ -46,28 +49,31 @@ def test_ge_loss_equals_the_hand_computed_formula_for_two_parameters():
         torch.tensor(targets).reshape(1, 2, 1),
         torch.ones(1, 2, 1),
         sigma,
-        layer.entropy(p),
+        layer.entropy(sigmas),
         1 / replay_size,
     )
     assert loss.shape == (1,)
     assert loss.item() == pytest.approx(expected, rel=1e-6)
-    assert layer.entropy(p).item() == pytest.approx(entropy_hand, rel=1e-6)
+    assert layer.entropy(sigmas).item() == pytest.approx(entropy_hand, rel=1e-6)
 
 
 def test_held_theta_of_the_layer_is_mu_plus_softplus_rho_times_eps():
-    layer, p = two_parameter_layer(0.5, -0.2, -1.0, -2.0)
+    layer, loc, scale, _ = two_parameter_layer(0.5, -0.2, -1.0, -2.0)
     layer.weight_eps.fill_(0.3)
     layer.bias_eps.fill_(0.8)
-    q = layer(p, torch.tensor([[[2.0]]]), Noise.HELD, None)
+    q = layer(loc, scale, torch.tensor([[[2.0]]]), Noise.HELD, None)
     expected = (0.5 + softplus(-1.0) * 0.3) * 2.0 + (-0.2 + softplus(-2.0) * 0.8)
     assert q.item() == pytest.approx(expected, rel=1e-6)
-    assert layer(p, torch.tensor([[[2.0]]]), Noise.MEAN, None).item() == pytest.approx(0.8)
+    assert layer(loc, scale, torch.tensor([[[2.0]]]), Noise.MEAN, None).item() == pytest.approx(
+        0.8
+    )
 
 
 def test_local_reparameterization_samples_have_the_layer_mean_and_variance():
-    layer, p = two_parameter_layer(0.5, -0.2, 0.0, -1.0)
+    layer, loc, scale, _ = two_parameter_layer(0.5, -0.2, 0.0, -1.0)
     x = torch.full((1, 200_000, 1), 2.0)
-    q = layer(p, x, Noise.SAMPLE, [torch.Generator().manual_seed(1)]).flatten()
+    eps = torch.randn((1, 200_000, 1), generator=torch.Generator().manual_seed(1))
+    q = layer(loc, scale, x, Noise.SAMPLE, eps).flatten()
     assert q.mean().item() == pytest.approx(0.8, abs=0.01)
     assert q.var().item() == pytest.approx(4 * softplus(0.0) ** 2 + softplus(-1.0) ** 2, rel=0.02)
 
@@ -83,10 +89,9 @@ def test_ge_loss_without_entropy_and_sigma_scaled_out_is_noisynets_loss():
 
 def test_ge_loss_with_a_dirac_posterior_is_dqns_loss():
     dirac = DiracLinear(1, 1, num_seeds=3)
-    weights = {"weight": torch.zeros(3, 1, 1), "bias": torch.zeros(3, 1, 1)}
     q, target, mask = torch.randn(3, 5, 1), torch.randn(3, 5, 1), torch.ones(3, 5, 1)
     sigma = 1 / math.sqrt(2)  # 2 sigma^2 = 1
-    ge = ge_loss(q, target, mask, sigma, dirac.entropy(weights), entropy_scale=1e-3)
+    ge = ge_loss(q, target, mask, sigma, dirac.entropy(torch.zeros(3, 0)), entropy_scale=1e-3)
     torch.testing.assert_close(ge, squared_td_loss(q, target, mask))
 
 

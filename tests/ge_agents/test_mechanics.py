@@ -51,7 +51,7 @@ def test_weights_are_resampled_at_each_act_and_the_mean_without_exploring(algori
 
 def test_mean_network_is_the_known_linear_function_of_its_mu():
     agent, env = chain_agent("ge", hidden_sizes=())
-    phi = agent.online.params(0)
+    phi = agent.online.params()[0][0]
     with torch.no_grad():
         phi["weight_mu"].copy_(torch.arange(20.0).reshape(1, 10, 2))
         phi["bias_mu"].copy_(torch.tensor([[[0.5, -0.5]]]))
@@ -102,7 +102,7 @@ def test_bdqn_masks_are_bernoulli_with_mask_prob():
 
 def test_epsilon_greedy_explores_at_rate_epsilon():
     agent, env = chain_agent("dqn", hidden_sizes=(), epsilon=0.1)
-    phi = agent.online.params(0)
+    phi = agent.online.params()[0][0]
     with torch.no_grad():  # Q(s, .) = (0, 1) everywhere: the greedy action is always 1
         phi["weight"].zero_()
         phi["bias"].copy_(torch.tensor([[[0.0, 1.0]]]))
