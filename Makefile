@@ -24,7 +24,9 @@ test: lint
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
 	$(BIN)/python bench/envs.py
+	$(BIN)/python bench/agents.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

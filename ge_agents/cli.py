@@ -66,7 +66,10 @@ def parse_assignments(pairs: Sequence[str], flag: str) -> dict[str, Any]:
 
 def build_parser() -> Parser:
     """The ``ge-train`` argument parser."""
-    parser = Parser(prog="ge-train", description=__doc__.splitlines()[0])
+    parser = Parser(
+        prog="ge-train",
+        description="Train one algorithm on one env ID, several seeds in lockstep.",
+    )
     parser.add_argument("algorithm", help=f"one of {', '.join(ALGORITHMS)}")
     parser.add_argument("env_id", help="a registered discrete-action ID, e.g. ChainMDP-v0")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="env kwargs")
@@ -134,6 +137,7 @@ def train(args: argparse.Namespace) -> None:
         )
 
     torch.set_num_threads(1)  # measured faster for these tiny networks
+    torch.set_flush_denormal(True)  # Adam's moments of unused weights decay into denormals
     finals = train_lockstep(
         agent, envs, args.seeds, args.episodes, record, progress=not args.no_progress
     )

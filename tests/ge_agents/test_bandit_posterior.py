@@ -3,7 +3,6 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 import ge_envs  # noqa: F401
 from ge_agents import make_agent
