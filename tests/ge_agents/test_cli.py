@@ -61,3 +61,34 @@ def test_bad_arguments_exit_non_zero_with_one_line_and_no_traceback(argv, messag
     assert result.stdout == ""
     assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
     assert message in result.stderr
+
+
+@pytest.mark.parametrize(
+    "env_id, metric",
+    [
+        ("SparseCartPole-v0", lambda row: float(row["length"])),
+        ("SparseMountainCar-v0", lambda row: 0.0),  # random play never reaches the goal
+        ("SparseAcrobot-v0", lambda row: -float(row["length"])),
+        ("CartPole-v1", lambda row: float(row["return"])),
+    ],
+)
+def test_ge_train_runs_discrete_tasks_and_writes_their_paper_metric(env_id, metric, tmp_path):
+    argv = [
+        "dqn",
+        env_id,
+        "--episodes",
+        "2",
+        "--set",
+        "learning_starts=50",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        "--env-kwargs",
+        "max_episode_steps=60",
+    ]
+    assert main(argv) == 0
+    with open(tmp_path / "seed-0.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    for row in rows:
+        assert float(row["metric"]) == metric(row)
