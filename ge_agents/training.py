@@ -21,8 +21,6 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from ge_agents.learner import Learner
-
 EPISODES_PER_ITERATION = 20  # the paper's x axis: one iteration = 20 episodes
 RESULT_COLUMNS = (
     "protocol",
@@ -66,7 +64,7 @@ def run_episode(act: Callable[[np.ndarray], Any], env: gym.Env, seed: int | None
 
 
 def train_lockstep(
-    agent: Learner,
+    agent: Any,
     envs: Sequence[gym.Env],
     env_seeds: Sequence[int],
     episodes: int,
@@ -76,27 +74,38 @@ def train_lockstep(
     episodes_per_iteration: int = EPISODES_PER_ITERATION,
     progress: bool = True,
     stop: Callable[[], bool] | None = None,
-) -> list[dict[str, Any]]:
-    """Train ``agent`` (batched, S seeds) for ``episodes`` episodes per seed.
+    seeds: Sequence[int] | None = None,
+    eval_env_seeds: Sequence[int] | None = None,
+) -> list[dict[str, Any] | None]:
+    """Train a batched ``agent`` (S seeds, one env each) for ``episodes`` episodes per seed.
 
-    Env i is reset with ``env_seeds[i]`` once, then unseeded. After every
+    ``agent`` needs only ``act(obs, explore)``, ``observe(...)`` and ``update()`` over arrays with
+    a leading axis of S (a batched ``Learner`` has them); ``state(i)``, if it has one, is taken
+    when seed i finishes. Env i is reset with ``env_seeds[i]`` once, then unseeded. After every
     ``episodes_per_iteration`` training episodes of a seed, ``eval_episodes`` greedy episodes
-    (``explore=False``) run on ``eval_envs[i]`` (seeded with ``env_seeds[i]`` on first use);
-    they draw no randomness from the agent and change nothing in it. ``stop()``, checked after
-    every lockstep step, ends training early.
+    (``explore=False``) run on ``eval_envs[i]``, first reset with ``eval_env_seeds[i]`` (default
+    ``env_seeds[i]``); they draw no randomness from a ``Learner`` and change nothing in it.
+    ``stop()``, checked after every lockstep step, ends training early. ``seeds`` labels the
+    reported episodes (default ``agent.seeds``).
 
     Returns:
-        Each seed's final agent state (``Learner.state(i)``), taken when it finished (or stopped).
+        Each seed's final ``agent.state(i)`` (None without ``state``), taken when it finished.
     """
-    if not agent.batched:
-        raise ValueError("train_lockstep needs a batched agent: make_agent(..., seed=[...])")
-    S = agent.num_seeds
+    S = len(envs)
+    seeds = list(agent.seeds if seeds is None else seeds)
+    eval_env_seeds = list(env_seeds if eval_env_seeds is None else eval_env_seeds)
+    snapshot = getattr(agent, "state", None)
     finals: list[dict[str, Any] | None] = [None] * S
+    finished = np.zeros(S, bool)
     done_episodes, returns, lengths = np.zeros(S, int), np.zeros(S), np.zeros(S, int)
     obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, env_seeds, strict=True)])
-    eval_seeded = [False] * S
-    start = time.perf_counter()
-    bar = tqdm(total=S * episodes, desc=agent.algorithm.name, unit="ep", disable=not progress)
+    env_steps, start = 0, time.perf_counter()
+    bar = tqdm(total=S * episodes, unit="ep", disable=not progress, leave=False)
+
+    def report(i: int, phase: str, total: float, length: int, terminated: bool) -> None:
+        episode = int(done_episodes[i]) - 1  # an eval row carries its iteration's last episode
+        wall = time.perf_counter() - start
+        on_episode(Episode(seeds[i], episode, phase, total, length, terminated, env_steps, wall))
 
     def evaluate(i: int) -> None:
         def act(o):  # seed i's greedy action; the other seeds' rows are placeholders
@@ -104,18 +113,12 @@ def train_lockstep(
             batch[i] = o
             return agent.act(batch, explore=False)[i]
 
-        for _ in range(eval_episodes):
-            seed = None if eval_seeded[i] else int(env_seeds[i])
-            eval_seeded[i] = True
-            total, length, terminated = run_episode(act, eval_envs[i], seed)
-            wall = time.perf_counter() - start
-            episode = done_episodes[i] - 1
-            record = Episode(
-                agent.seeds[i], episode, "eval", total, length, terminated, agent.env_steps, wall
-            )
-            on_episode(record)
+        for k in range(eval_episodes):
+            first = done_episodes[i] == episodes_per_iteration and k == 0
+            result = run_episode(act, eval_envs[i], int(eval_env_seeds[i]) if first else None)
+            report(i, "eval", *result)
 
-    while any(final is None for final in finals) and not (stop and stop()):
+    while not finished.all() and not (stop and stop()):
         actions = agent.act(obs)
         steps = [env.step(a) for env, a in zip(envs, actions, strict=True)]
         next_obs = np.stack([step[0] for step in steps])
@@ -124,34 +127,26 @@ def train_lockstep(
         truncated = np.array([step[3] for step in steps])
         agent.observe(obs, actions, rewards, next_obs, terminated, truncated)
         agent.update()
+        env_steps += 1
         returns += rewards
         lengths += 1
         for i in np.flatnonzero(terminated | truncated):
-            if finals[i] is None:
-                wall = time.perf_counter() - start
-                on_episode(
-                    Episode(
-                        agent.seeds[i],
-                        int(done_episodes[i]),
-                        "train",
-                        float(returns[i]),
-                        int(lengths[i]),
-                        bool(terminated[i]),
-                        agent.env_steps,
-                        wall,
-                    )
-                )
+            if not finished[i]:
                 done_episodes[i] += 1
+                report(i, "train", float(returns[i]), int(lengths[i]), bool(terminated[i]))
                 bar.update(1)
                 if eval_episodes and done_episodes[i] % episodes_per_iteration == 0:
                     evaluate(i)
                 if done_episodes[i] == episodes:
-                    finals[i] = agent.state(int(i))
+                    finished[i] = True
+                    finals[i] = snapshot(int(i)) if snapshot else None
             next_obs[i], _ = envs[i].reset()
             returns[i], lengths[i] = 0.0, 0
         obs = next_obs
     bar.close()
-    return [agent.state(i) if final is None else final for i, final in enumerate(finals)]
+    if snapshot:
+        finals = [snapshot(i) if final is None else final for i, final in enumerate(finals)]
+    return finals
 
 
 def result_row(

@@ -1,0 +1,354 @@
+"""Protocol files (SPEC 4): load YAML strictly, validate, resolve ``scales`` and ``grid``.
+
+A protocol is data. Its keys equal the dataclass fields below, and loading is strict: an unknown
+key, a wrong type or a bad value is a ``ProtocolError`` whose one line names the file, the key
+path and what is allowed. ``yaml.safe_load`` only.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import itertools
+import re
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import yaml
+
+import ge_envs
+from ge_agents import ALGORITHMS, LearnerConfig
+
+NAME_PATTERN = re.compile(r"^[a-z0-9-]+$")
+TOP_KEYS = {
+    "name": "required",
+    "description": "",
+    "env": "required",
+    "agents": "required",
+    "seeds": "required",
+    "budget": "required",
+    "metrics": {},
+    "grid": {},
+    "scales": {},
+}
+ENV_KEYS = ("id", "kwargs")
+AGENT_KEYS = ("algorithm", "config")
+BUDGET_KEYS = ("iterations", "episodes_per_iteration", "eval_episodes")
+METRICS_KEYS = ("window", "state_visits", "trajectories")
+TRAJECTORY_KEYS = ("iterations",)
+
+
+class ProtocolError(ValueError):
+    """A protocol file that does not follow the schema; the message is one line."""
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent of a protocol: an algorithm and its config overrides."""
+
+    algorithm: str
+    config: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Training length: ``iterations`` x ``episodes_per_iteration`` episodes per run."""
+
+    iterations: int
+    episodes_per_iteration: int = 20
+    eval_episodes: int = 0
+
+    @property
+    def episodes(self) -> int:
+        """Training episodes per run."""
+        return self.iterations * self.episodes_per_iteration
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """What to record beyond the result rows."""
+
+    window: int = 20
+    state_visits: bool = False
+    trajectory_iterations: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (agent, grid point) of a protocol; its seeds run in lockstep batches."""
+
+    label: str  # agent label, with ``__<grid point>`` for a grid run
+    agent: str
+    grid_point: str  # "" or "rho=-1.0,sigma=0.1"
+    algorithm: str
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A validated, resolved protocol."""
+
+    name: str
+    description: str
+    env_id: str
+    env_kwargs: dict[str, Any]
+    agents: dict[str, AgentSpec]
+    seeds: tuple[int, ...]
+    budget: Budget
+    metrics: Metrics
+    grid: dict[str, dict[str, list]]
+    source: dict[str, Any]  # the resolved mapping, written as protocol.yaml
+
+    def runs(self) -> list[Run]:
+        """Every (agent, grid point), in file order; a grid agent has one run per point."""
+        runs = []
+        for label, agent in self.agents.items():
+            axes = self.grid.get(label, {})
+            for values in itertools.product(*axes.values()):
+                point = dict(zip(axes, values, strict=True))
+                key = ",".join(f"{k}={v}" for k, v in point.items())
+                runs.append(
+                    Run(
+                        label=f"{label}__{key}" if key else label,
+                        agent=label,
+                        grid_point=key,
+                        algorithm=agent.algorithm,
+                        config={**agent.config, **point},
+                    )
+                )
+        return runs
+
+
+def _fail(source: str, path: str, message: str) -> None:
+    raise ProtocolError(f"{source}: {path}: {message}")
+
+
+def _check_keys(source: str, path: str, value: Any, allowed, required=()) -> dict:
+    """A mapping with only ``allowed`` keys and every ``required`` one."""
+    if not isinstance(value, dict):
+        _fail(source, path, f"must be a mapping with keys {list(allowed)}, got {value!r}")
+    for key in value:
+        if key not in allowed:
+            _fail(
+                source,
+                f"{path}.{key}" if path else str(key),
+                f"unknown key; allowed keys: {list(allowed)}",
+            )
+    for key in required:
+        if key not in value:
+            _fail(source, f"{path}.{key}" if path else key, "required key is missing")
+    return value
+
+
+def _check_int(source: str, path: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        _fail(source, path, f"must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _deep_merge(base: dict, overrides: dict) -> dict:
+    """``base`` with ``overrides`` applied; nested mappings merge, anything else replaces."""
+    merged = copy.deepcopy(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _deep_merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def is_outside_agent(algorithm: str) -> bool:
+    """An ``algorithm`` of the form ``package.module:Factory`` names an outside agent."""
+    return ":" in algorithm
+
+
+def load_outside_agent(algorithm: str):
+    """Import the factory named by ``package.module:Factory``."""
+    module, _, attr = algorithm.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def _check_agent(source: str, path: str, value: Any) -> AgentSpec:
+    value = _check_keys(source, path, value, AGENT_KEYS, required=("algorithm",))
+    algorithm, config = value["algorithm"], value.get("config", {}) or {}
+    if not isinstance(algorithm, str):
+        _fail(source, f"{path}.algorithm", f"must be a string, got {algorithm!r}")
+    if not isinstance(config, dict):
+        _fail(source, f"{path}.config", f"must be a mapping of config fields, got {config!r}")
+    if is_outside_agent(algorithm):
+        try:
+            load_outside_agent(algorithm)
+        except (ImportError, AttributeError) as error:
+            _fail(
+                source, f"{path}.algorithm", f"cannot import outside agent {algorithm!r}: {error}"
+            )
+        return AgentSpec(algorithm, dict(config))
+    if algorithm not in ALGORITHMS:
+        allowed = [*ALGORITHMS, "package.module:Factory"]
+        _fail(source, f"{path}.algorithm", f"unknown algorithm {algorithm!r}; allowed: {allowed}")
+    try:
+        LearnerConfig.from_dict(config)
+    except (TypeError, ValueError) as error:
+        _fail(source, f"{path}.config", str(error))
+    return AgentSpec(algorithm, dict(config))
+
+
+def _check_env(source: str, value: Any) -> tuple[str, dict]:
+    value = _check_keys(source, "env", value, ENV_KEYS, required=("id",))
+    env_id, kwargs = value["id"], value.get("kwargs", {}) or {}
+    gym.register_envs(ge_envs)
+    if not isinstance(env_id, str) or env_id not in gym.registry:
+        _fail(source, "env.id", f"unknown env ID {env_id!r}; e.g. {list(ge_envs.ENV_IDS)}")
+    if not isinstance(kwargs, dict):
+        _fail(source, "env.kwargs", f"must be a mapping, got {kwargs!r}")
+    try:
+        gym.make(env_id, **kwargs).close()
+    except (TypeError, ValueError) as error:
+        _fail(source, "env.kwargs", str(error).splitlines()[0])
+    return env_id, dict(kwargs)
+
+
+def _check_seeds(source: str, value: Any) -> tuple[int, ...]:
+    if isinstance(value, int) and not isinstance(value, bool):
+        return tuple(range(_check_int(source, "seeds", value, 1)))
+    if not isinstance(value, list) or not value:
+        _fail(source, "seeds", f"must be a count >= 1 or a non-empty list of seeds, got {value!r}")
+    for i, seed in enumerate(value):
+        _check_int(source, f"seeds[{i}]", seed, 0)
+    if len(set(value)) != len(value):
+        _fail(source, "seeds", f"must not repeat a seed, got {value!r}")
+    return tuple(value)
+
+
+def _check_budget(source: str, value: Any) -> Budget:
+    value = _check_keys(source, "budget", value, BUDGET_KEYS, required=("iterations",))
+    minimums = {"iterations": 1, "episodes_per_iteration": 1, "eval_episodes": 0}
+    return Budget(
+        **{k: _check_int(source, f"budget.{k}", v, minimums[k]) for k, v in value.items()}
+    )
+
+
+def _check_metrics(source: str, value: Any, env_id: str) -> Metrics:
+    value = _check_keys(source, "metrics", value or {}, METRICS_KEYS)
+    window = _check_int(source, "metrics.window", value.get("window", 20), 1)
+    visits = value.get("state_visits", False)
+    if not isinstance(visits, bool):
+        _fail(source, "metrics.state_visits", f"must be true or false, got {visits!r}")
+    if visits and not env_id.endswith("ChainMDP-v0"):
+        _fail(source, "metrics.state_visits", f"needs info['state'] (ChainMDP-v0), not {env_id}")
+    iterations: tuple[int, ...] = ()
+    if "trajectories" in value:
+        traj = _check_keys(
+            source, "metrics.trajectories", value["trajectories"], TRAJECTORY_KEYS, ("iterations",)
+        )
+        if not isinstance(traj["iterations"], list) or not traj["iterations"]:
+            _fail(
+                source, "metrics.trajectories.iterations", "must be a non-empty list of iterations"
+            )
+        for i, it in enumerate(traj["iterations"]):
+            _check_int(source, f"metrics.trajectories.iterations[{i}]", it, 1)
+        iterations = tuple(traj["iterations"])
+    return Metrics(window, visits, iterations)
+
+
+def _check_grid(
+    source: str, value: Any, agents: dict[str, AgentSpec]
+) -> dict[str, dict[str, list]]:
+    _check_keys(source, "grid", value or {}, list(agents))
+    grid = {}
+    for label, axes in (value or {}).items():
+        if not isinstance(axes, dict) or not axes:
+            _fail(source, f"grid.{label}", "must map config fields to non-empty lists of values")
+        for key, values in axes.items():
+            if not isinstance(values, list) or not values:
+                _fail(
+                    source,
+                    f"grid.{label}.{key}",
+                    f"must be a non-empty list of values, got {values!r}",
+                )
+            for v in values:
+                _check_agent(
+                    source,
+                    f"grid.{label}.{key}",
+                    {
+                        "algorithm": agents[label].algorithm,
+                        "config": {**agents[label].config, key: v},
+                    },
+                )
+        grid[label] = {k: list(v) for k, v in axes.items()}
+    return grid
+
+
+def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
+    """Validate a protocol mapping (from ``source``), applying the named ``scale`` first."""
+    raw = _check_keys(
+        source, "", raw, TOP_KEYS, [k for k, v in TOP_KEYS.items() if v == "required"]
+    )
+    scales = raw.get("scales", {}) or {}
+    if not isinstance(scales, dict) or not all(isinstance(v, dict) for v in scales.values()):
+        _fail(source, "scales", "must map scale names to mappings of overrides")
+    if scale is not None:
+        if scale not in scales:
+            _fail(source, "scales", f"unknown scale {scale!r}; this protocol has {list(scales)}")
+        if "scales" in scales[scale] or "name" in scales[scale]:
+            _fail(source, f"scales.{scale}", "may not override name or scales")
+        raw = _deep_merge(raw, scales[scale])
+    name = raw["name"]
+    if not isinstance(name, str) or not NAME_PATTERN.match(name):
+        _fail(source, "name", f"must match [a-z0-9-]+, got {name!r}")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        _fail(source, "description", f"must be a string, got {description!r}")
+    env_id, env_kwargs = _check_env(source, raw["env"])
+    if not isinstance(raw["agents"], dict) or not raw["agents"]:
+        _fail(source, "agents", "must map at least one agent label to {algorithm, config}")
+    agents = {}
+    for label, agent in raw["agents"].items():
+        if not isinstance(label, str) or not NAME_PATTERN.match(label):
+            _fail(source, f"agents.{label}", "agent labels must match [a-z0-9-]+")
+        agents[label] = _check_agent(source, f"agents.{label}", agent)
+    resolved = {k: v for k, v in raw.items() if k != "scales"}
+    return Protocol(
+        name=name,
+        description=description,
+        env_id=env_id,
+        env_kwargs=env_kwargs,
+        agents=agents,
+        seeds=_check_seeds(source, raw["seeds"]),
+        budget=_check_budget(source, raw["budget"]),
+        metrics=_check_metrics(source, raw.get("metrics"), env_id),
+        grid=_check_grid(source, raw.get("grid"), agents),
+        source=resolved,
+    )
+
+
+def builtin_names() -> list[str]:
+    """The names of the protocols shipped with the package."""
+    folder = resources.files("eval_protocols") / "protocols"
+    return sorted(
+        p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml")
+    )
+
+
+def protocol_path(name_or_path: str) -> Path:
+    """A built-in protocol's file, or the given path."""
+    if name_or_path in builtin_names():
+        return Path(str(resources.files("eval_protocols") / "protocols" / f"{name_or_path}.yaml"))
+    path = Path(name_or_path)
+    if not path.is_file():
+        builtins = ", ".join(builtin_names())
+        raise ProtocolError(f"{name_or_path}: no such file or built-in protocol ({builtins})")
+    return path
+
+
+def load(name_or_path: str, scale: str | None = None) -> Protocol:
+    """Load and validate a built-in protocol (by name) or a protocol file (by path)."""
+    path = protocol_path(name_or_path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ProtocolError(f"{path}: not valid YAML: {str(error).splitlines()[0]}") from error
+    return parse(raw, str(path), scale)
