@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo envs test lint bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -13,6 +13,12 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
+	$(BIN)/ge-eval run fig2b-chain-n50 --scale quick --out results --jobs 2
+	$(BIN)/ge-eval plot results/fig2b-chain-n50
+	$(BIN)/ge-eval report results/fig2b-chain-n50
+	@echo "figure: results/fig2b-chain-n50/curves.png (and .pdf)"
+
+envs: $(STAMP)
 	$(BIN)/python -m ge_envs.demo
 
 lint: $(STAMP)

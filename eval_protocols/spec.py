@@ -311,6 +311,15 @@ def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
             _fail(source, f"agents.{label}", "agent labels must match [a-z0-9-]+")
         agents[label] = _check_agent(source, f"agents.{label}", agent)
     resolved = {k: v for k, v in raw.items() if k != "scales"}
+    budget = _check_budget(source, raw["budget"])
+    metrics = _check_metrics(source, raw.get("metrics"), env_id)
+    for it in metrics.trajectory_iterations:
+        if it >= budget.iterations:
+            _fail(
+                source,
+                "metrics.trajectories.iterations",
+                f"iteration {it} is past the budget's {budget.iterations} (counted from 0)",
+            )
     return Protocol(
         name=name,
         description=description,
@@ -318,8 +327,8 @@ def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
         env_kwargs=env_kwargs,
         agents=agents,
         seeds=_check_seeds(source, raw["seeds"]),
-        budget=_check_budget(source, raw["budget"]),
-        metrics=_check_metrics(source, raw.get("metrics"), env_id),
+        budget=budget,
+        metrics=metrics,
         grid=_check_grid(source, raw.get("grid"), agents),
         source=resolved,
     )

@@ -1,0 +1,130 @@
+"""``ge-eval``: list, run, plot and report the standard evaluation protocols.
+
+    ge-eval list
+    ge-eval run PROTOCOL [--scale quick] [--out DIR] [--jobs K] [--executor local|ray] [--address ADDR]
+    ge-eval plot DIR/<protocol>
+    ge-eval report DIR/<protocol>
+
+A bad protocol or argument exits with status 2 and one line naming the problem; a sweep in
+which some run failed exits with status 1 after finishing the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from eval_protocols import spec
+from eval_protocols.plots import plot_folder
+from eval_protocols.report import report
+from eval_protocols.runner import run_protocol
+
+
+class UsageError(Exception):
+    """A bad command line or protocol: one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, without the usage text."""
+
+    def error(self, message: str):
+        """Raise instead of printing usage."""
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser() -> Parser:
+    """The ``ge-eval`` argument parser and its four commands."""
+    parser = Parser(
+        prog="ge-eval", description="The standard evaluation protocol of ge-exploration."
+    )
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    commands.add_parser("list", help="the built-in protocols, one line each")
+    run = commands.add_parser("run", help="run a protocol (resumes an interrupted sweep)")
+    run.add_argument("protocol", help="a built-in protocol name or a protocol YAML file")
+    run.add_argument("--scale", default=None, help="a named scale of the protocol, e.g. quick")
+    run.add_argument(
+        "--out", type=Path, default=Path("results"), help="results folder (default results)"
+    )
+    run.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: cores)",
+    )
+    run.add_argument(
+        "--executor", choices=["local", "ray"], default="local", help="where runs execute"
+    )
+    run.add_argument(
+        "--address", default=None, help="Ray cluster address (default: start a local Ray)"
+    )
+    run.add_argument(
+        "--record-wall-time",
+        action="store_true",
+        help="fill the wall_s column (files then differ between runs)",
+    )
+    run.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    for name, text in (
+        ("plot", "write the protocol's figures beside the results"),
+        ("report", "print a markdown table per agent"),
+    ):
+        command = commands.add_parser(name, help=text)
+        command.add_argument("folder", type=Path, help="a results folder DIR/<protocol>")
+    return parser
+
+
+def _protocol_of(folder: Path) -> spec.Protocol:
+    path = folder / "protocol.yaml"
+    if not path.is_file():
+        raise UsageError(f"{folder}: not a results folder (no protocol.yaml); pass DIR/<protocol>")
+    return spec.load(str(path))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ge-eval``; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "list":
+            for name in spec.builtin_names():
+                print(f"{name:28} {spec.load(name).description}")
+            return 0
+        if args.command == "run":
+            if args.jobs < 1:
+                raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+            protocol = spec.load(args.protocol, args.scale)
+            results = run_protocol(
+                protocol,
+                args.out,
+                args.jobs,
+                args.executor,
+                args.address,
+                not args.no_progress,
+                args.record_wall_time,
+            )
+            failures = {run: status for run, status in results.items() if status != "done"}
+            folder = args.out / protocol.name
+            print(
+                f"{len(results) - len(failures)} runs done, {len(failures)} failed, results in {folder}"
+            )
+            for run, status in sorted(failures.items()):
+                print(f"failed: {run}: {status}")
+            return 1 if failures else 0
+        protocol = _protocol_of(args.folder)
+        if args.command == "plot":
+            for path in plot_folder(args.folder, protocol):
+                print(path)
+            return 0
+        print(report(args.folder, protocol), end="")
+        return 0
+    except (UsageError, spec.ProtocolError, ValueError, FileNotFoundError) as error:
+        print(
+            f"ge-eval: error: {error}" if not str(error).startswith("ge-eval") else f"{error}",
+            file=sys.stderr,
+        )
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

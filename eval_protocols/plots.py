@@ -1,0 +1,155 @@
+"""The paper's figures from result DataFrames (seaborn style, Agg backend, PNG + PDF).
+
+Every plot function takes a DataFrame and ``ax=None`` and returns the Axes; colours come from one
+palette keyed by agent label, so every figure agrees.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import seaborn as sns  # noqa: E402
+
+from eval_protocols.metrics import mean_with_ci, state_visit_frequency, windowed_return  # noqa: E402
+
+ALGORITHM_COLOURS = {"ge": 0, "noisynet": 1, "dqn": 2, "bdqn": 3}
+METRIC_LABELS = {
+    "SparseCartPole-v0": "episode length",
+    "SparseMountainCar-v0": "goal reached",
+    "SparseAcrobot-v0": "minus episode length",
+}
+
+
+def palette(labels) -> dict[str, tuple]:
+    """One colour per agent label: built-in algorithms keep theirs, others follow in order."""
+    colours = sns.color_palette("colorblind", 10)
+    mapping, spare = {}, iter(range(len(ALGORITHM_COLOURS), 100))
+    for label in sorted(labels):
+        base = label.split("__")[0]
+        index = ALGORITHM_COLOURS.get(base)
+        mapping[label] = colours[(next(spare) if index is None else index) % len(colours)]
+    return mapping
+
+
+def metric_label(env_id: str, window: int) -> str:
+    """The y label: the paper's metric of the task, windowed."""
+    return f"{METRIC_LABELS.get(env_id, 'return')} (window {window})"
+
+
+def curves(frame: pd.DataFrame, window: int, episodes_per_iteration: int, ax=None):
+    """Windowed metric per iteration, mean across seeds with a 95% bootstrap CI band per agent.
+
+    ``frame`` holds the rows of one phase; training rows are windowed over ``window`` episodes,
+    eval rows are averaged per iteration. Figures 2a-c, 3a-c.
+    """
+    ax = ax or plt.gca()
+    colours = palette(frame["agent"].unique())
+    for agent, rows in frame.groupby("agent", sort=True):
+        per_seed = []
+        for _, run in rows.sort_values("episode").groupby("seed"):
+            values = run["metric"].to_numpy()
+            if run["phase"].iloc[0] == "train":
+                values = windowed_return(values, window)
+            per_seed.append(pd.Series(values).groupby(run["iteration"].to_numpy()).mean())
+        table = pd.concat(per_seed, axis=1).dropna()
+        mean, low, high = mean_with_ci(table.to_numpy().T)
+        x = table.index.to_numpy() + 1
+        ax.plot(x, mean, color=colours[agent], label=agent)
+        ax.fill_between(x, low, high, color=colours[agent], alpha=0.2, linewidth=0)
+    ax.set_xlabel(f"iteration ({episodes_per_iteration} episodes)")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    env_id = frame["env_id"].iloc[0]
+    ax.set_ylabel(metric_label(env_id, window))
+    ax.legend(frameon=False)
+    return ax
+
+
+def visit_frequency(visits: pd.DataFrame, episodes: int, ax=None):
+    """Fraction of the first ``episodes`` training episodes that visited each state (Figure 2d).
+
+    ``visits`` has columns agent, seed, episode, s1..sN (0/1). One line per agent, mean over
+    seeds, with a 95% bootstrap CI band.
+    """
+    ax = ax or plt.gca()
+    states = [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
+    colours = palette(visits["agent"].unique())
+    for agent, rows in visits.groupby("agent", sort=True):
+        per_seed = [
+            state_visit_frequency(
+                run.sort_values("episode")[states].to_numpy()[:episodes], episodes
+            )[-1]
+            for _, run in rows.groupby("seed")
+        ]
+        mean, low, high = mean_with_ci(np.stack(per_seed))
+        x = np.arange(1, len(states) + 1)
+        ax.plot(x, mean, color=colours[agent], label=agent)
+        ax.fill_between(x, low, high, color=colours[agent], alpha=0.2, linewidth=0)
+    ax.set_xlabel("state index")
+    ax.set_ylabel(f"visit frequency (first {episodes} episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(frameon=False)
+    return ax
+
+
+def trajectories(frame: pd.DataFrame, iteration: int, ax=None):
+    """Observations visited during one iteration, one colour per agent (Figure 3d).
+
+    ``frame`` has columns agent, seed, iteration, obs_0 (MountainCar: position), obs_1 (velocity).
+    """
+    ax = ax or plt.gca()
+    colours = palette(frame["agent"].unique())
+    rows = frame[frame["iteration"] == iteration]
+    for agent, points in rows.groupby("agent", sort=True):
+        ax.scatter(
+            points["obs_0"], points["obs_1"], s=2, color=colours[agent], label=agent, alpha=0.5
+        )
+    ax.set_xlabel("position")
+    ax.set_ylabel("velocity")
+    ax.set_title(f"iteration {iteration + 1}")
+    ax.legend(frameon=False, markerscale=5)
+    return ax
+
+
+def save(fig, path: Path) -> list[Path]:
+    """Write ``fig`` as PNG and PDF next to each other; return both paths."""
+    paths = [path.with_suffix(".png"), path.with_suffix(".pdf")]
+    for p in paths:
+        fig.savefig(p, bbox_inches="tight", dpi=150)
+    plt.close(fig)
+    return paths
+
+
+def plot_folder(folder: Path, protocol) -> list[Path]:
+    """Write every figure of a results folder beside it; return the files written."""
+    from eval_protocols.results import load_results, load_sidecars
+
+    sns.set_theme(style="whitegrid")
+    frame = load_results(folder)
+    window, per_iteration = protocol.metrics.window, protocol.budget.episodes_per_iteration
+    phases = [p for p in ("train", "eval") if (frame["phase"] == p).any()]
+    fig, axes = plt.subplots(1, len(phases), figsize=(5.5 * len(phases), 4), squeeze=False)
+    for ax, phase in zip(axes[0], phases, strict=True):
+        curves(frame[frame["phase"] == phase], window, per_iteration, ax=ax)
+        ax.set_title({"train": "training episodes", "eval": "greedy evaluation"}[phase])
+    fig.suptitle(protocol.description or protocol.name)
+    written = save(fig, folder / "curves")
+    visits = load_sidecars(folder, "visits")
+    if not visits.empty:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        visit_frequency(visits, per_iteration, ax=ax)
+        written += save(fig, folder / "visits")
+    paths = load_sidecars(folder, "trajectories")
+    if not paths.empty:
+        chosen = protocol.metrics.trajectory_iterations
+        fig, axes = plt.subplots(1, len(chosen), figsize=(5 * len(chosen), 4), squeeze=False)
+        for ax, iteration in zip(axes[0], chosen, strict=True):
+            trajectories(paths, iteration, ax=ax)
+        written += save(fig, folder / "trajectories")
+    return written

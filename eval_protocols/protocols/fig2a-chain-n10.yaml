@@ -1,0 +1,18 @@
+# Figure 2a, Chain MDP with 10 states: GE, NoisyNet, DQN and Bootstrapped DQN; the paper's claim (SPEC 5):
+# N=10 all solve; N=50 DQN makes no progress and GE converges faster than NoisyNet;
+# N=100 DQN and NoisyNet are stuck while GE makes progress.
+# Full budget: 30 iterations of 20 episodes (600 episodes; SPEC 6 saw GE solve within 283),
+# with one greedy evaluation episode per iteration (DQN's epsilon hides what it learned).
+name: fig2a-chain-n10
+description: Figure 2a, Chain MDP with 10 states
+env: {id: ChainMDP-v0, kwargs: {n: 10}}
+agents:
+  ge: {algorithm: ge, config: {sigma: 0.1}}
+  noisynet: {algorithm: noisynet}
+  dqn: {algorithm: dqn, config: {epsilon: 0.1}}
+  bdqn: {algorithm: bdqn}
+seeds: 5
+budget: {iterations: 30, episodes_per_iteration: 20, eval_episodes: 1}
+metrics: {window: 20}
+scales:
+  quick: {seeds: 2, budget: {iterations: 2, episodes_per_iteration: 5}, metrics: {window: 5}}

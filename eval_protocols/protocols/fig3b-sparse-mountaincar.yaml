@@ -1,0 +1,20 @@
+# Figure 3b, Sparse MountainCar: GE vs NoisyNet vs DQN. The claim (SPEC 5): GE progresses faster than DQN and NoisyNet
+# (on Sparse MountainCar, DQN and NoisyNet rarely reach the goal). Metric: the paper's
+# (CartPole: episode length; MountainCar: 1 if the goal was reached; Acrobot: minus the length).
+# Full budget: 40 iterations of 20 episodes (the paper's Figure 3 x axis spans tens of iterations).
+name: fig3b-sparse-mountaincar
+description: Figure 3b, Sparse MountainCar
+env: {id: SparseMountainCar-v0}
+agents:
+  ge: {algorithm: ge, config: {sigma: 0.1}}
+  noisynet: {algorithm: noisynet}
+  dqn: {algorithm: dqn, config: {epsilon: 0.1}}
+seeds: 5
+budget: {iterations: 40, episodes_per_iteration: 20, eval_episodes: 1}
+metrics: {window: 20}
+scales:
+  quick:
+    env: {kwargs: {max_episode_steps: 60}}
+    seeds: 2
+    budget: {iterations: 2, episodes_per_iteration: 3, eval_episodes: 1}
+    metrics: {window: 3}

@@ -1,0 +1,113 @@
+"""``ge-eval report``: a markdown table per results folder, lucky starts listed apart (SPEC 6)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from eval_protocols.metrics import (
+    SOLVE_THRESHOLDS,
+    aggregate_scores,
+    episodes_to_solve,
+    final_scores,
+    mean_with_ci,
+)
+from eval_protocols.results import load_results
+
+
+def score_matrices(frames: Sequence[pd.DataFrame], window: int) -> dict[str, np.ndarray]:
+    """The (num_runs x num_tasks) matrices rliable expects: final windowed training metric.
+
+    Each frame is one task's results (one protocol); runs are matched by seed order, so every
+    agent needs the same number of runs on every task.
+    """
+    matrices: dict[str, list[np.ndarray]] = {}
+    for frame in frames:
+        train = frame[frame["phase"] == "train"]
+        for agent, rows in train.groupby("agent", sort=True):
+            per_seed = [
+                run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")
+            ]
+            matrices.setdefault(agent, []).append(final_scores(np.stack(per_seed), window))
+    return {agent: np.stack(columns, axis=1) for agent, columns in matrices.items()}
+
+
+def _summaries(folder: Path) -> dict[tuple[str, int], dict]:
+    return {
+        (path.parent.name, int(path.stem.removeprefix("seed-"))): json.loads(path.read_text())
+        for path in Path(folder).glob("runs/*/seed-*.json")
+    }
+
+
+def _table(train: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
+    window = protocol.metrics.window
+    threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
+    matrices = score_matrices([train], window)
+    aggregates = aggregate_scores(matrices) if matrices else {}
+    lines = [
+        "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI] | episodes to solve, median (solved/runs) |",
+        "|---|---|---|---|---|",
+    ]
+    for agent, rows in train.groupby("agent", sort=True):
+        runs = [run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")]
+        mean, low, high = mean_with_ci(final_scores(np.stack(runs), window)[:, None])
+        iqm = aggregates[agent]["iqm"]
+        if threshold is None:
+            solve = "n/a"
+        else:
+            solved = [episodes_to_solve(r, threshold, window) for r in runs]
+            hits = [s for s in solved if not np.isnan(s)]
+            median = f"{np.median(hits):.0f}" if hits else "-"
+            solve = f"{median} ({len(hits)}/{len(runs)})"
+        lines.append(
+            f"| {agent} | {counts.get(agent, len(runs))} | {mean[0]:.3f} [{low[0]:.3f}, {high[0]:.3f}] | "
+            f"{iqm[0]:.3f} [{iqm[1]:.3f}, {iqm[2]:.3f}] | {solve} |"
+        )
+    return lines
+
+
+def report(folder: Path, protocol) -> str:
+    """The markdown report of a results folder."""
+    frame = load_results(folder)
+    train = frame[frame["phase"] == "train"]
+    summaries = _summaries(folder)
+    lucky = {key for key, s in summaries.items() if s.get("initial_greedy_reaches")}
+    failed: dict[str, int] = {}
+    for path in Path(folder).glob("runs/*/seed-*.failed.txt"):
+        failed[path.parent.name] = failed.get(path.parent.name, 0) + 1
+    is_lucky = np.array(
+        [(a, s) in lucky for a, s in zip(train["agent"], train["seed"], strict=True)]
+    )
+    threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
+    lines = [
+        f"# {protocol.name}: {protocol.description}",
+        "",
+        f"env `{protocol.env_id}` {protocol.env_kwargs or ''}; metric: the paper's, final = mean of "
+        f"the last {protocol.metrics.window} training episodes; solved = windowed metric >= {threshold}",
+        "",
+    ]
+    counts = {}
+    for agent, rows in train.groupby("agent"):
+        finished = rows["seed"].nunique()
+        lucky_runs = sum((agent, s) in lucky for s in rows["seed"].unique())
+        counts[agent] = f"{finished}/{finished + failed.get(agent, 0)} ({lucky_runs})"
+    if (~is_lucky).any():
+        lines += _table(train[~is_lucky], protocol, counts)
+    if is_lucky.any():
+        lines += [
+            "",
+            "Lucky starts, apart: runs whose untrained greedy policy already reaches sN (SPEC 6).",
+            "",
+            *_table(train[is_lucky], protocol, {}),
+        ]
+    if failed:
+        lines += [
+            "",
+            "Failed runs (see their seed-<s>.failed.txt): "
+            + ", ".join(f"{a}: {n}" for a, n in sorted(failed.items())),
+        ]
+    return "\n".join(lines) + "\n"

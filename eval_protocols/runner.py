@@ -1,0 +1,379 @@
+"""Execute a protocol: every (agent x grid point x seed) run, resumable, on any executor.
+
+The seeds of one (agent, grid point) train in lockstep batches of at most ``MAX_LOCKSTEP``, cut
+in the protocol's seed order, so the batches depend on the protocol alone, never on ``--jobs`` or
+the executor. A seed's results do not depend on its batch-mates either (``ge_agents``), so a
+re-run that trains only the missing seeds writes the same bytes. Each batch is one job.
+
+Per run ``OUT/<protocol>/runs/<label>/seed-<seed>``:
+
+- ``.csv``: one row per episode, the results schema (``eval_protocols.results``);
+- ``.json``: the summary: seeds, wall time, library versions, ``initial_greedy_reaches``;
+- ``.visits.csv`` (``metrics.state_visits``): per training episode, 1 for each visited state;
+- ``.trajectories.csv`` (``metrics.trajectories``): every observation of the training episodes
+  of the listed iterations (MountainCar: position and velocity, Figure 3d);
+- ``.failed.txt``: why the run failed (an exception, or non-finite parameters), instead.
+
+Every file is written atomically when its run ends; a run whose CSV exists is skipped.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import multiprocessing
+import platform
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import yaml
+from tqdm.auto import tqdm
+
+import ge_envs
+from eval_protocols.results import run_dir, write_csv_atomic, write_results, write_text_atomic
+from eval_protocols.seeds import run_seeds
+from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
+from ge_agents import make_agent
+from ge_agents.training import Episode, result_row, train_lockstep
+
+MAX_LOCKSTEP = 8
+
+
+@dataclass(frozen=True)
+class Job:
+    """One lockstep batch: a run of a protocol and the seeds it trains together."""
+
+    protocol: Protocol
+    run: Run
+    seeds: tuple[int, ...]
+    out: Path
+    record_wall_time: bool = False
+
+
+class OutsideAgent:
+    """Adapts a single-seed outside agent to the batched interface of ``train_lockstep``.
+
+    The outside agent implements ``act(obs, explore=True)``, ``observe(obs, action, reward,
+    next_obs, terminated, truncated)`` and ``update()``; its factory is called as
+    ``Factory(observation_space, action_space, config, seed)``.
+    """
+
+    def __init__(self, agent: Any):
+        self.agent = agent
+
+    def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
+        """Act on the one seed's observation."""
+        return np.array([self.agent.act(obs[0], explore=explore)])
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        """Pass the one seed's transition on."""
+        self.agent.observe(obs[0], action[0], reward[0], next_obs[0], terminated[0], truncated[0])
+
+    def update(self) -> dict:
+        """Let the agent learn."""
+        return self.agent.update() or {}
+
+
+class VisitRecorder(gym.Wrapper):
+    """Records the set of ``info["state"]`` values seen in the current episode."""
+
+    def reset(self, **kwargs):
+        """Start a new record with the start state."""
+        obs, info = self.env.reset(**kwargs)
+        self.visited = {int(info["state"])}
+        return obs, info
+
+    def step(self, action):
+        """Add the state the step reached."""
+        result = self.env.step(action)
+        self.visited.add(int(result[4]["state"]))
+        return result
+
+
+class TrajectoryRecorder(gym.Wrapper):
+    """Records every observation of the current episode (the reset one included)."""
+
+    def reset(self, **kwargs):
+        """Start a new record."""
+        obs, info = self.env.reset(**kwargs)
+        self.observations = [np.asarray(obs, dtype=np.float64).ravel()]
+        return obs, info
+
+    def step(self, action):
+        """Add the step's observation."""
+        result = self.env.step(action)
+        self.observations.append(np.asarray(result[0], dtype=np.float64).ravel())
+        return result
+
+
+def plan(protocol: Protocol, out: Path) -> list[Job]:
+    """Every job of ``protocol`` whose runs are not all finished under ``out``."""
+    jobs = []
+    for run in protocol.runs():
+        size = 1 if is_outside_agent(run.algorithm) else MAX_LOCKSTEP
+        for start in range(0, len(protocol.seeds), size):
+            batch = protocol.seeds[start : start + size]
+            todo = tuple(
+                s for s in batch if not (run_dir(out, protocol, run) / f"seed-{s}.csv").exists()
+            )
+            if todo:
+                jobs.append(Job(protocol, run, todo, out))
+    return jobs
+
+
+def _versions() -> dict[str, str]:
+    names = ("ge-exploration", "gymnasium", "numpy", "torch", "mujoco")
+    versions = {"python": platform.python_version()}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def _make_agent(run: Run, env: gym.Env, agent_seeds: list[int]):
+    """Our ``make_agent`` for a built-in algorithm, or an outside agent's factory."""
+    if is_outside_agent(run.algorithm):
+        factory = load_outside_agent(run.algorithm)
+        return OutsideAgent(
+            factory(env.observation_space, env.action_space, dict(run.config), agent_seeds[0])
+        )
+    return make_agent(
+        run.algorithm, env.observation_space, env.action_space, run.config, seed=agent_seeds
+    )
+
+
+def _initial_greedy_reaches(
+    protocol: Protocol, agent, env: gym.Env, count: int
+) -> list[bool | None]:
+    """Chain only: whether each seed's untrained greedy policy reaches sN (SPEC 6)."""
+    if not protocol.env_id.endswith("ChainMDP-v0"):
+        return [None] * count
+    reaches = []
+    for i in range(count):
+        obs, _ = env.reset(seed=0)
+        batch = np.repeat(obs[None], count, axis=0)
+        done, goal = False, env.unwrapped.n - 1
+        reached = False
+        while not done:
+            batch[i] = obs
+            obs, _, terminated, truncated, info = env.step(agent.act(batch, explore=False)[i])
+            reached |= info["state"] == goal
+            done = terminated or truncated
+        reaches.append(bool(reached))
+    return reaches
+
+
+def _is_finite(agent, i: int) -> bool:
+    """Whether seed i's parameters are all finite (a NaN loss poisons them)."""
+    online = getattr(agent, "online", None)
+    return online is None or bool(torch.isfinite(online.phi[i]).all())
+
+
+def execute(job: Job, progress: bool = False) -> dict[int, str]:
+    """Train one lockstep batch and write its files; return {seed: "done" | failure reason}."""
+    protocol, run = job.protocol, job.run
+    folder = run_dir(job.out, protocol, run)
+    seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for s in job.seeds]
+    try:
+        return _train_and_write(job, folder, seeds, progress)
+    except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
+        reason = traceback.format_exc()
+        for seed in job.seeds:
+            write_text_atomic(folder / f"seed-{seed}.failed.txt", reason)
+        return {seed: reason.strip().splitlines()[-1] for seed in job.seeds}
+
+
+def _train_and_write(job: Job, folder: Path, seeds, progress: bool) -> dict[int, str]:
+    protocol, run, budget, metrics = (
+        job.protocol,
+        job.run,
+        job.protocol.budget,
+        job.protocol.metrics,
+    )
+    gym.register_envs(ge_envs)
+    S = len(job.seeds)
+    envs = [gym.make(protocol.env_id, **protocol.env_kwargs) for _ in range(S)]
+    if metrics.state_visits:
+        envs = [VisitRecorder(env) for env in envs]
+    if metrics.trajectory_iterations:
+        envs = [TrajectoryRecorder(env) for env in envs]
+    eval_envs = [gym.make(protocol.env_id, **protocol.env_kwargs) for _ in range(S)]
+    agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
+    initial = _initial_greedy_reaches(protocol, agent, eval_envs[0], S)
+    index = {seed: i for i, seed in enumerate(job.seeds)}
+    rows = {seed: [] for seed in job.seeds}
+    visits = {seed: [] for seed in job.seeds}
+    trajectories = {seed: [] for seed in job.seeds}
+    failed: dict[int, str] = {}
+    start = time.perf_counter()
+
+    def record(episode: Episode) -> None:
+        i = index[episode.seed]
+        if episode.seed in failed:
+            return
+        if not _is_finite(agent, i):
+            failed[episode.seed] = (
+                f"non-finite parameters (NaN loss) by env step {episode.env_steps}"
+            )
+            return
+        metric = ge_envs.paper_metric(
+            protocol.env_id, episode.episode_return, episode.length, episode.terminated
+        )
+        row = result_row(
+            episode,
+            protocol.name,
+            protocol.env_id,
+            run.label,
+            run.algorithm,
+            metric,
+            budget.episodes_per_iteration,
+        )
+        if not job.record_wall_time:
+            row["wall_s"] = ""  # wall time is in the summary; the CSV stays byte-identical
+        rows[episode.seed].append(row)
+        if episode.phase != "train":
+            return
+        if metrics.state_visits:
+            visited = envs[i].get_wrapper_attr("visited")
+            n = envs[i].unwrapped.n
+            visits[episode.seed].append([episode.episode, *(int(s in visited) for s in range(n))])
+        if row["iteration"] in metrics.trajectory_iterations:
+            for step, obs in enumerate(envs[i].get_wrapper_attr("observations")):
+                trajectories[episode.seed].append([row["iteration"], episode.episode, step, *obs])
+
+    train_lockstep(
+        agent,
+        envs,
+        [s.env_seed for s in seeds],
+        budget.episodes,
+        record,
+        eval_envs=eval_envs,
+        eval_episodes=budget.eval_episodes,
+        episodes_per_iteration=budget.episodes_per_iteration,
+        progress=progress,
+        seeds=list(job.seeds),
+        eval_env_seeds=[s.eval_env_seed for s in seeds],
+    )
+    wall = time.perf_counter() - start
+    for seed, derived in zip(job.seeds, seeds, strict=True):
+        if seed in failed:
+            write_text_atomic(folder / f"seed-{seed}.failed.txt", failed[seed] + "\n")
+            continue
+        if metrics.state_visits:
+            n = envs[0].unwrapped.n
+            write_csv_atomic(
+                folder / f"seed-{seed}.visits.csv",
+                ["episode", *(f"s{k + 1}" for k in range(n))],
+                visits[seed],
+            )
+        if metrics.trajectory_iterations:
+            dim = int(np.prod(envs[0].observation_space.shape))
+            header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
+            write_csv_atomic(folder / f"seed-{seed}.trajectories.csv", header, trajectories[seed])
+        summary = {
+            "protocol": protocol.name,
+            "run": run.label,
+            "agent": run.agent,
+            "grid_point": run.grid_point,
+            "algorithm": run.algorithm,
+            "config": run.config,
+            "seed": seed,
+            **derived._asdict(),
+            "lockstep_batch": list(job.seeds),
+            "episodes": budget.episodes,
+            "wall_s": round(wall, 3),
+            "initial_greedy_reaches": initial[index[seed]],
+            "versions": _versions(),
+        }
+        write_text_atomic(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
+        write_results(folder / f"seed-{seed}.csv", rows[seed])  # last: its presence marks done
+        (folder / f"seed-{seed}.failed.txt").unlink(missing_ok=True)
+    return {seed: failed.get(seed, "done") for seed in job.seeds}
+
+
+def _worker_init() -> None:
+    torch.set_num_threads(1)  # measured faster for these tiny networks
+    torch.set_flush_denormal(True)
+
+
+def write_protocol(protocol: Protocol, out: Path) -> Path:
+    """Write the resolved protocol once; refuse a folder that holds a different one."""
+    path = out / protocol.name / "protocol.yaml"
+    text = yaml.safe_dump(protocol.source, sort_keys=False)
+    if path.exists() and path.read_text() != text:
+        raise ValueError(f"{path} holds a different protocol (another scale?); use another --out")
+    write_text_atomic(path, text)
+    return path
+
+
+def run_protocol(
+    protocol: Protocol,
+    out: Path,
+    jobs: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    record_wall_time: bool = False,
+) -> dict[str, str]:
+    """Run every unfinished job of ``protocol``; return {"<label>/seed-<s>": status}."""
+    write_protocol(protocol, out)
+    todo = [Job(j.protocol, j.run, j.seeds, j.out, record_wall_time) for j in plan(protocol, out)]
+    total = sum(len(j.seeds) for j in todo)
+    bar = tqdm(total=total, desc=protocol.name, unit="run", disable=not progress)
+    results: dict[str, str] = {}
+
+    def collect(job: Job, statuses: dict[int, str]) -> None:
+        for seed, status in statuses.items():
+            results[f"{job.run.label}/seed-{seed}"] = status
+        bar.update(len(statuses))
+
+    if executor == "ray":
+        _run_ray(todo, collect, address)
+    elif jobs <= 1:
+        _worker_init()
+        for job in todo:
+            collect(job, execute(job, progress=progress))
+    else:
+        _run_pool(todo, collect, jobs)
+    bar.close()
+    return results
+
+
+def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int) -> None:
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(
+        jobs, mp_context=context, initializer=_worker_init
+    ) as pool:
+        futures = {pool.submit(execute, job): job for job in todo}
+        for future in concurrent.futures.as_completed(futures):
+            collect(futures[future], future.result())
+
+
+def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
+    try:
+        import ray
+    except ImportError as error:
+        raise ValueError("--executor ray needs Ray: pip install 'ge-exploration[ray]'") from error
+    ray.init(
+        address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False
+    )
+
+    @ray.remote(num_cpus=1)
+    def remote(job: Job) -> dict[int, str]:
+        _worker_init()
+        return execute(job)
+
+    pending = {remote.remote(job): job for job in todo}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        collect(pending.pop(ready[0]), ray.get(ready[0]))
