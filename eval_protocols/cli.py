@@ -1,7 +1,8 @@
 """``ge-eval``: list, run, plot and report the standard evaluation protocols.
 
     ge-eval list
-    ge-eval run PROTOCOL [--scale quick] [--out DIR] [--jobs K] [--executor local|ray] [--address ADDR]
+    ge-eval run PROTOCOL [--scale quick] [--out DIR] [--jobs K] [--executor local|ray]
+                [--address ADDR]
     ge-eval plot DIR/<protocol>
     ge-eval report DIR/<protocol>
 
@@ -105,9 +106,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             failures = {run: status for run, status in results.items() if status != "done"}
             folder = args.out / protocol.name
-            print(
-                f"{len(results) - len(failures)} runs done, {len(failures)} failed, results in {folder}"
-            )
+            done = len(results) - len(failures)
+            print(f"{done} runs done, {len(failures)} failed, results in {folder}")
             for run, status in sorted(failures.items()):
                 print(f"failed: {run}: {status}")
             return 1 if failures else 0

@@ -66,6 +66,9 @@ def mean_with_ci(
 
     Args:
         values: shape (R, T): R runs (seeds), T points (iterations or episodes).
+        confidence: coverage of the interval.
+        reps: bootstrap resamples.
+        seed: seed of the resampling, so reports are reproducible.
 
     Returns:
         (mean, low, high), each of shape (T,).
@@ -83,6 +86,8 @@ def episodes_to_solve(values: np.ndarray, threshold: float, window: int) -> floa
 
     Args:
         values: shape (E,), one run's per-episode metric.
+        threshold: the windowed value that counts as solved.
+        window: episodes per window.
     """
     reached = np.flatnonzero(windowed_return(values, window) >= threshold)
     return float(reached[0]) if len(reached) else float("nan")
@@ -93,6 +98,7 @@ def state_visit_frequency(visits: np.ndarray, window: int) -> np.ndarray:
 
     Args:
         visits: shape (E, N) of 0/1, episodes x states.
+        window: episodes per window.
 
     Returns:
         Shape (E, N): the windowed frequency with which each state was visited.
@@ -108,7 +114,8 @@ def visit_trajectories(
 
     Args:
         iterations: shape (K,), the iteration of each recorded step.
-        observations: shape (K, D), the observation of each step (MountainCar: position, velocity).
+        observations: shape (K, D), each step's observation (MountainCar: position, velocity).
+        chosen: the iterations to return.
 
     Returns:
         {iteration: array of shape (K_i, D)} for every chosen iteration.
@@ -130,6 +137,8 @@ def aggregate_scores(
     Args:
         score_matrices: {agent: matrix of size (num_runs x num_tasks)} of normalized scores
             (1 = optimal, so the optimality gap is the shortfall from 1).
+        reps: bootstrap resamples.
+        seed: seed of the resampling.
 
     Returns:
         {agent: {"iqm" | "mean" | "median" | "optimality_gap": (point, low, high)}}.
@@ -167,7 +176,10 @@ def probability_of_improvement(
     """P(X > Y) of agent X over agent Y with a stratified bootstrap 95% CI (rliable).
 
     Args:
-        x, y: score matrices of size (num_runs x num_tasks), the same tasks.
+        x: agent X's score matrix of size (num_runs x num_tasks).
+        y: agent Y's, on the same tasks.
+        reps: bootstrap resamples.
+        seed: seed of the resampling.
 
     Returns:
         (point, low, high).

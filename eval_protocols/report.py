@@ -49,7 +49,8 @@ def _table(train: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
     matrices = score_matrices([train], window)
     aggregates = aggregate_scores(matrices) if matrices else {}
     lines = [
-        "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI] | episodes to solve, median (solved/runs) |",
+        "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI] "
+        "| episodes to solve, median (solved/runs) |",
         "|---|---|---|---|---|",
     ]
     for agent, rows in train.groupby("agent", sort=True):
@@ -64,8 +65,9 @@ def _table(train: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
             median = f"{np.median(hits):.0f}" if hits else "-"
             solve = f"{median} ({len(hits)}/{len(runs)})"
         lines.append(
-            f"| {agent} | {counts.get(agent, len(runs))} | {mean[0]:.3f} [{low[0]:.3f}, {high[0]:.3f}] | "
-            f"{iqm[0]:.3f} [{iqm[1]:.3f}, {iqm[2]:.3f}] | {solve} |"
+            f"| {agent} | {counts.get(agent, len(runs))} "
+            f"| {mean[0]:.3f} [{low[0]:.3f}, {high[0]:.3f}] "
+            f"| {iqm[0]:.3f} [{iqm[1]:.3f}, {iqm[2]:.3f}] | {solve} |"
         )
     return lines
 
@@ -86,8 +88,9 @@ def report(folder: Path, protocol) -> str:
     lines = [
         f"# {protocol.name}: {protocol.description}",
         "",
-        f"env `{protocol.env_id}` {protocol.env_kwargs or ''}; metric: the paper's, final = mean of "
-        f"the last {protocol.metrics.window} training episodes; solved = windowed metric >= {threshold}",
+        f"env `{protocol.env_id}` {protocol.env_kwargs or ''}; metric: the paper's; final = mean "
+        f"of the last {protocol.metrics.window} training episodes; "
+        f"solved = windowed metric >= {threshold}",
         "",
     ]
     counts = {}

@@ -63,7 +63,7 @@ def load_results(folder: Path) -> pd.DataFrame:
 
 
 def load_sidecars(folder: Path, kind: str) -> pd.DataFrame:
-    """Every run's ``seed-<s>.<kind>.csv`` (``visits`` or ``trajectories``), with agent and seed."""
+    """Every run's ``seed-<s>.<kind>.csv`` (``visits``, ``trajectories``), with agent and seed."""
     frames = []
     for path in sorted(Path(folder).glob(f"runs/*/seed-*.{kind}.csv")):
         frame = pd.read_csv(path)
