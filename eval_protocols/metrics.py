@@ -11,20 +11,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-
-def _rliable_estimates(scores, func, reps: int, seed: int):
-    """Rliable's stratified bootstrap, seeded (arch warns about its RandomState argument)."""
-    from rliable import library as rly
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings(
-            "ignore", message="random_state is deprecated", category=FutureWarning
-        )
-        return rly.get_interval_estimates(
-            scores, func, reps=reps, random_state=np.random.RandomState(seed)
-        )
-
-
 # A run "solves" a task when its windowed metric reaches this (SPEC 6 for the chain; Gymnasium's
 # reward thresholds, in the paper's metric, for the sparse tasks).
 SOLVE_THRESHOLDS = {
@@ -129,6 +115,26 @@ def final_scores(values: np.ndarray, window: int) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)[:, -window:].mean(axis=1)
 
 
+def _rliable_estimates(scores, func, reps: int, seed: int):
+    """Rliable's stratified bootstrap, reproducible.
+
+    rliable 1.2 draws its resampling indices from numpy's global RNG
+    (``StratifiedBootstrap.update_indices``), whatever ``random_state`` says, so the global
+    state is seeded for the call and restored after it.
+    """
+    from rliable import library as rly
+
+    saved = np.random.get_state()
+    try:
+        np.random.seed(seed)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+            state = np.random.RandomState(seed)
+            return rly.get_interval_estimates(scores, func, reps=reps, random_state=state)
+    finally:
+        np.random.set_state(saved)
+
+
 def aggregate_scores(
     score_matrices: Mapping[str, np.ndarray], reps: int = 2000, seed: int = 0
 ) -> dict[str, dict[str, tuple[float, float, float]]]:
@@ -189,4 +195,5 @@ def probability_of_improvement(
     points, intervals = _rliable_estimates(
         {"pair": (x, y)}, metrics.probability_of_improvement, reps, seed
     )
-    return float(points["pair"]), float(intervals["pair"][0]), float(intervals["pair"][1])
+    low, high = np.ravel(intervals["pair"])
+    return float(np.ravel(points["pair"])[0]), float(low), float(high)

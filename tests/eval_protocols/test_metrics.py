@@ -1,0 +1,116 @@
+import numpy as np
+import pytest
+from rliable import library as rly
+from rliable import metrics as rly_metrics
+
+from eval_protocols.metrics import (
+    aggregate_scores,
+    episodes_to_solve,
+    final_scores,
+    mean_with_ci,
+    per_iteration_mean,
+    probability_of_improvement,
+    state_visit_frequency,
+    visit_trajectories,
+    windowed_return,
+)
+from eval_protocols.report import score_matrices
+
+
+def test_windowed_return_is_the_mean_of_the_last_window_episodes():
+    np.testing.assert_array_equal(windowed_return([1, 2, 3, 4, 5], 2), [1, 1.5, 2.5, 3.5, 4.5])
+    np.testing.assert_array_equal(windowed_return([0, 0, 9], 3), [0, 0, 3])
+    np.testing.assert_array_equal(windowed_return([4, 8], 1), [4, 8])
+
+
+def test_per_iteration_mean_averages_whole_iterations():
+    np.testing.assert_array_equal(per_iteration_mean([1, 3, 5, 7, 9], 2), [2, 6])
+
+
+def test_episodes_to_solve_is_the_first_episode_whose_window_reaches_the_threshold():
+    assert episodes_to_solve([0, 0, 11, 11, 11], threshold=10, window=2) == 3
+    assert episodes_to_solve([11, 0, 0], threshold=10, window=1) == 0
+    assert np.isnan(episodes_to_solve([0, 5, 9], threshold=10, window=2))
+
+
+def test_state_visit_frequency_is_the_windowed_visit_indicator():
+    visits = np.array([[1, 1, 0], [1, 0, 0], [1, 1, 1], [1, 1, 1]])
+    expected = np.array([[1, 1, 0], [1, 0.5, 0], [1, 0.5, 0.5], [1, 1, 1]])
+    np.testing.assert_array_equal(state_visit_frequency(visits, 2), expected)
+
+
+def test_visit_trajectories_select_the_chosen_iterations():
+    chosen = visit_trajectories([0, 0, 1, 2], np.arange(8.0).reshape(4, 2), (0, 2))
+    np.testing.assert_array_equal(chosen[0], [[0, 1], [2, 3]])
+    np.testing.assert_array_equal(chosen[2], [[6, 7]])
+
+
+def test_mean_with_ci_brackets_the_mean():
+    values = np.random.default_rng(0).normal(size=(10, 4))
+    mean, low, high = mean_with_ci(values)
+    np.testing.assert_allclose(mean, values.mean(axis=0))
+    assert np.all(low <= mean) and np.all(mean <= high) and np.all(low < high)
+    constant = mean_with_ci(np.full((5, 2), 3.0))
+    np.testing.assert_array_equal(constant, np.full((3, 2), 3.0))
+
+
+def test_final_scores_average_the_last_window_episodes():
+    np.testing.assert_array_equal(final_scores([[0, 1, 2, 3], [4, 4, 8, 8]], 2), [2.5, 8])
+
+
+def test_aggregates_agree_with_rliable_on_the_exported_matrix():
+    rng = np.random.default_rng(1)
+    matrices = {"ge": rng.uniform(size=(5, 3)), "dqn": rng.uniform(size=(5, 3)) * 0.5}
+    ours = aggregate_scores(matrices, reps=500, seed=3)
+    np.random.seed(3)  # rliable resamples with numpy's global RNG
+    points, intervals = rly.get_interval_estimates(
+        matrices,
+        lambda x: np.array(
+            [
+                rly_metrics.aggregate_iqm(x),
+                rly_metrics.aggregate_mean(x),
+                rly_metrics.aggregate_median(x),
+                rly_metrics.aggregate_optimality_gap(x, 1.0),
+            ]
+        ),
+        reps=500,
+        random_state=np.random.RandomState(3),
+    )
+    for agent in matrices:
+        assert ours[agent]["iqm"][0] == pytest.approx(points[agent][0])
+        assert ours[agent]["median"][0] == pytest.approx(points[agent][2])
+        assert ours[agent]["optimality_gap"][0] == pytest.approx(points[agent][3])
+        assert ours[agent]["mean"][0] == pytest.approx(matrices[agent].mean())
+        low, high = ours[agent]["iqm"][1:]
+        assert low <= ours[agent]["iqm"][0] <= high
+        assert ours[agent]["iqm"][1:] == pytest.approx(tuple(intervals[agent][:, 0]))
+    state = np.random.get_state()
+    assert aggregate_scores(matrices, reps=200, seed=5) == aggregate_scores(
+        matrices, reps=200, seed=5
+    )
+    assert np.array_equal(np.random.get_state()[1], state[1])  # restored
+    point, low, high = probability_of_improvement(matrices["ge"], matrices["dqn"], reps=500)
+    direct = rly_metrics.probability_of_improvement(matrices["ge"], matrices["dqn"])
+    assert point == pytest.approx(direct) and low <= point <= high
+
+
+def test_score_matrices_export_runs_by_tasks():
+    import pandas as pd
+
+    def task(values):
+        rows = []
+        for seed, run in enumerate(values):
+            for episode, v in enumerate(run):
+                rows.append(
+                    {
+                        "agent": "ge",
+                        "seed": seed,
+                        "episode": episode,
+                        "metric": v,
+                        "phase": "train",
+                    }
+                )
+        return pd.DataFrame(rows)
+
+    matrices = score_matrices([task([[0, 2], [4, 6]]), task([[1, 1], [3, 5]])], window=1)
+    np.testing.assert_array_equal(matrices["ge"], [[2, 1], [6, 5]])
