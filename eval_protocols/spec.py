@@ -249,7 +249,7 @@ def _check_metrics(source: str, value: Any, env_id: str) -> Metrics:
                 source, "metrics.trajectories.iterations", "must be a non-empty list of iterations"
             )
         for i, it in enumerate(traj["iterations"]):
-            _check_int(source, f"metrics.trajectories.iterations[{i}]", it, 1)
+            _check_int(source, f"metrics.trajectories.iterations[{i}]", it, 0)
         iterations = tuple(traj["iterations"])
     return Metrics(window, visits, iterations)
 

@@ -1,0 +1,120 @@
+import matplotlib.collections
+import pandas as pd
+import pytest
+
+from eval_protocols import plots, spec
+from eval_protocols.cli import main
+from eval_protocols.results import load_results
+from eval_protocols.runner import run_protocol
+
+
+@pytest.fixture(scope="module")
+def chain_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    run_protocol(spec.load("fig2b-chain-n50", "quick"), out, progress=False)
+    return out / "fig2b-chain-n50"
+
+
+def bands(ax):
+    return [c for c in ax.collections if isinstance(c, matplotlib.collections.PolyCollection)]
+
+
+def test_ge_eval_plot_writes_png_and_pdf_for_each_figure(chain_results, capsys):
+    assert main(["plot", str(chain_results)]) == 0
+    printed = capsys.readouterr().out.split()
+    assert sorted(p.rsplit("/", 1)[1] for p in printed) == ["curves.pdf", "curves.png"]
+    for name in ("curves.png", "curves.pdf"):
+        assert (chain_results / name).stat().st_size > 1000
+
+
+def test_curves_draw_one_line_and_one_band_per_agent_with_the_papers_axes(chain_results):
+    frame = load_results(chain_results)
+    for phase in ("train", "eval"):
+        ax = plots.curves(
+            frame[frame["phase"] == phase], window=5, episodes_per_iteration=5, ax=None
+        )
+        assert ax.get_xlabel() == "iteration (5 episodes)"
+        assert ax.get_ylabel() == "return (window 5)"
+        assert [line.get_label() for line in ax.get_lines()] == ["bdqn", "dqn", "ge", "noisynet"]
+        assert len(bands(ax)) == 4
+        ax.figure.clf()
+
+
+def test_palette_gives_an_algorithm_the_same_colour_in_every_figure():
+    first = plots.palette(["ge", "dqn"])
+    second = plots.palette(["dqn", "noisynet", "ge", "ge__rho=-1.0"])
+    assert first["ge"] == second["ge"] == second["ge__rho=-1.0"] and first["dqn"] == second["dqn"]
+
+
+def test_visit_and_trajectory_figures_label_their_axes():
+    visits = pd.DataFrame(
+        [
+            {"agent": a, "seed": s, "episode": e, "s1": 1, "s2": 1, "s3": int(a == "ge")}
+            for a in ("ge", "dqn")
+            for s in (0, 1)
+            for e in range(3)
+        ]
+    )
+    ax = plots.visit_frequency(visits, episodes=3)
+    assert (ax.get_xlabel(), ax.get_ylabel()) == (
+        "state index",
+        "visit frequency (first 3 episodes)",
+    )
+    assert len(ax.get_lines()) == 2 and len(bands(ax)) == 2
+    ge_line = [line for line in ax.get_lines() if line.get_label() == "ge"][0]
+    assert list(ge_line.get_ydata()) == [1, 1, 1]
+    ax.figure.clf()
+    points = pd.DataFrame(
+        {
+            "agent": ["ge", "dqn"],
+            "seed": [0, 0],
+            "iteration": [9, 9],
+            "obs_0": [-0.5, 0.1],
+            "obs_1": [0.0, 0.01],
+        }
+    )
+    ax = plots.trajectories(points, 9)
+    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == (
+        "position",
+        "velocity",
+        "iteration 10",
+    )
+    assert len(ax.collections) == 2
+
+
+def test_report_has_a_row_per_agent_and_lists_lucky_starts_apart(chain_results, capsys):
+    assert main(["report", str(chain_results)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("# fig2b-chain-n50")
+    assert (
+        "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI]"
+        in text
+    )
+    import json
+
+    lucky = {
+        p.parent.name
+        for p in chain_results.glob("runs/*/*.json")
+        if json.loads(p.read_text())["initial_greedy_reaches"]
+    }
+    if lucky:
+        assert "Lucky starts, apart" in text
+    for agent in ("bdqn", "dqn", "ge", "noisynet"):
+        assert f"| {agent} |" in text
+
+
+def test_report_of_a_folder_without_results_is_a_one_line_error(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    assert "not a results folder" in capsys.readouterr().err
+
+
+def test_visits_protocol_plots_figure_2d(tmp_path):
+    run_protocol(spec.load("fig2d-visits-n128", "quick"), tmp_path, progress=False)
+    folder = tmp_path / "fig2d-visits-n128"
+    written = plots.plot_folder(folder, spec.load(str(folder / "protocol.yaml")))
+    assert sorted(p.name for p in written) == [
+        "curves.pdf",
+        "curves.png",
+        "visits.pdf",
+        "visits.png",
+    ]

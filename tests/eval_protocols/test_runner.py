@@ -1,0 +1,157 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from eval_protocols import spec
+from eval_protocols.cli import main
+from eval_protocols.results import RESULT_COLUMNS
+from eval_protocols.runner import plan, run_protocol
+from tests.eval_protocols.conftest import TINY
+
+
+def csv_bytes(out):
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("seed-*.csv"))}
+
+
+def run(path, out, jobs=1, scale=None):
+    return run_protocol(spec.load(str(path), scale), out, jobs=jobs, progress=False)
+
+
+@pytest.fixture
+def tiny(write_protocol):
+    return write_protocol()
+
+
+def test_result_files_have_exactly_the_schema_columns_and_the_chain_metric(tiny, tmp_path):
+    statuses = run(tiny, tmp_path)
+    assert set(statuses.values()) == {"done"} and len(statuses) == 6
+    folder = tmp_path / "tiny-chain" / "runs" / "ge"
+    with open(folder / "seed-1.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == RESULT_COLUMNS
+    train = [r for r in rows if r["phase"] == "train"]
+    evals = [r for r in rows if r["phase"] == "eval"]
+    assert [int(r["episode"]) for r in train] == list(range(6))
+    assert [int(r["iteration"]) for r in train] == [0, 0, 0, 1, 1, 1]
+    assert [(int(r["episode"]), int(r["iteration"])) for r in evals] == [(2, 0), (5, 1)]
+    assert all(r["metric"] == r["return"] and int(r["length"]) == 14 for r in rows)
+    assert int(train[-1]["env_steps"]) == 6 * 14  # eval episodes do not count
+    assert all(r["wall_s"] == "" for r in rows)
+    summary = json.loads((folder / "seed-1.json").read_text())
+    assert summary["seed"] == 1 and {"env_seed", "agent_seed", "versions", "wall_s"} <= set(
+        summary
+    )
+    assert isinstance(summary["initial_greedy_reaches"], bool)
+    with open(folder / "seed-1.visits.csv", newline="") as f:
+        visits = list(csv.reader(f))
+    assert visits[0] == ["episode", "s1", "s2", "s3", "s4", "s5"] and len(visits) == 7
+    assert all(row[2] == "1" for row in visits[1:])  # every episode starts in s2
+    assert (tmp_path / "tiny-chain" / "protocol.yaml").exists()
+
+
+def test_same_protocol_twice_and_with_1_or_2_jobs_gives_byte_identical_csvs(tiny, tmp_path):
+    run(tiny, tmp_path / "a", jobs=1)
+    run(tiny, tmp_path / "b", jobs=1)
+    run(tiny, tmp_path / "c", jobs=2)
+    a, b, c = (csv_bytes(tmp_path / x) for x in "abc")
+    assert len(a) == 12  # 2 agents x 3 seeds, results and visits
+    assert a == b == c
+
+
+def test_a_deleted_run_is_recreated_alone_and_identical(tiny, tmp_path):
+    run(tiny, tmp_path)
+    target = tmp_path / "tiny-chain" / "runs" / "dqn" / "seed-2.csv"
+    before = csv_bytes(tmp_path)
+    others = [
+        p for p in tmp_path.rglob("seed-*") if p.parent != target.parent or p.name[:7] != "seed-2."
+    ]
+    mtimes = {p: p.stat().st_mtime_ns for p in others}
+    target.unlink()
+    assert run(tiny, tmp_path) == {"dqn/seed-2": "done"}
+    assert csv_bytes(tmp_path) == before
+    assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes  # no other run's file rewritten
+
+
+def test_a_finished_sweep_rerun_does_no_training(tiny, tmp_path, monkeypatch):
+    run(tiny, tmp_path)
+    protocol = spec.load(str(tiny))
+    assert plan(protocol, tmp_path) == []
+    import eval_protocols.runner as runner
+
+    monkeypatch.setattr(runner, "train_lockstep", lambda *a, **k: pytest.fail("trained"))
+    assert run(tiny, tmp_path) == {}
+
+
+def test_a_failing_run_leaves_its_reason_the_others_finish_and_the_exit_is_non_zero(
+    write_protocol, tmp_path, capsys
+):
+    text = TINY.replace(
+        "dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}",
+        "dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20, learning_rate: 1.0e+12}}",
+    )
+    path = write_protocol(text)
+    assert main(["run", str(path), "--out", str(tmp_path), "--jobs", "1", "--no-progress"]) == 1
+    out = capsys.readouterr().out
+    runs = tmp_path / "tiny-chain" / "runs"
+    for seed in range(3):
+        reason = (runs / "dqn" / f"seed-{seed}.failed.txt").read_text()
+        assert "non-finite parameters" in reason
+        assert not (runs / "dqn" / f"seed-{seed}.csv").exists()
+        assert (runs / "ge" / f"seed-{seed}.csv").exists()
+    assert "3 runs done, 3 failed" in out and "failed: dqn/seed-0" in out
+
+
+def test_an_exception_in_a_run_is_recorded_and_the_sweep_goes_on(
+    write_protocol, tmp_path, monkeypatch
+):
+    import eval_protocols.runner as runner
+
+    original = runner._make_agent
+
+    def broken(run, env, seeds):
+        if run.agent == "dqn":
+            raise RuntimeError("boom")
+        return original(run, env, seeds)
+
+    monkeypatch.setattr(runner, "_make_agent", broken)
+    statuses = run(write_protocol(), tmp_path)
+    assert statuses["dqn/seed-0"] == "RuntimeError: boom" and statuses["ge/seed-0"] == "done"
+    reason = (tmp_path / "tiny-chain" / "runs" / "dqn" / "seed-0.failed.txt").read_text()
+    assert "Traceback" in reason and "boom" in reason
+
+
+def test_sparse_task_metric_is_the_papers(write_protocol, tmp_path):
+    text = """
+    name: tiny-acrobot
+    env: {id: SparseAcrobot-v0, kwargs: {max_episode_steps: 30}}
+    agents:
+      dqn: {algorithm: dqn, config: {hidden_sizes: [8], learning_starts: 10}}
+    seeds: 1
+    budget: {iterations: 1, episodes_per_iteration: 2}
+    """
+    run(write_protocol(text), tmp_path)
+    with open(tmp_path / "tiny-acrobot" / "runs" / "dqn" / "seed-0.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert (
+        [float(r["metric"]) for r in rows] == [-float(r["length"]) for r in rows] == [-30.0, -30.0]
+    )
+
+
+def test_trajectories_are_recorded_at_the_chosen_iterations(write_protocol, tmp_path):
+    text = """
+    name: tiny-mountaincar
+    env: {id: SparseMountainCar-v0, kwargs: {max_episode_steps: 15}}
+    agents:
+      dqn: {algorithm: dqn, config: {hidden_sizes: [8], learning_starts: 10}}
+    seeds: 1
+    budget: {iterations: 3, episodes_per_iteration: 2}
+    metrics: {trajectories: {iterations: [0, 2]}}
+    """
+    run(write_protocol(text), tmp_path)
+    path = tmp_path / "tiny-mountaincar" / "runs" / "dqn" / "seed-0.trajectories.csv"
+    rows = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert sorted(set(rows[:, 0])) == [0, 2]
+    assert len(rows) == 4 * 16  # 4 episodes of 15 steps plus their reset observation
+    assert np.all((rows[:, 3] >= -1.2) & (rows[:, 3] <= 0.6))  # positions

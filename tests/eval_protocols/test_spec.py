@@ -1,0 +1,156 @@
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from eval_protocols import spec
+from eval_protocols.cli import main
+from eval_protocols.seeds import run_seeds
+from tests.eval_protocols.conftest import TINY
+
+
+@pytest.mark.parametrize("name", spec.builtin_names())
+def test_every_shipped_protocol_validates_at_every_scale(name):
+    protocol = spec.load(name)
+    assert protocol.name == name and protocol.description
+    scales = yaml.safe_load(spec.protocol_path(name).read_text())["scales"]
+    assert "quick" in scales
+    for scale in scales:
+        spec.load(name, scale)
+
+
+def test_the_paper_figures_are_all_shipped():
+    assert spec.builtin_names() == [
+        "fig2a-chain-n10",
+        "fig2b-chain-n50",
+        "fig2c-chain-n100",
+        "fig2d-visits-n128",
+        "fig3a-sparse-cartpole",
+        "fig3b-sparse-mountaincar",
+        "fig3c-sparse-acrobot",
+        "fig3d-mountaincar-visits",
+    ]
+
+
+def test_scale_and_grid_are_resolved(write_protocol):
+    text = TINY + "grid:\n  ge: {rho: [-1.0, -4.0], sigma: [0.1]}\n"
+    protocol = spec.load(str(write_protocol(text)), scale="quick")
+    assert protocol.seeds == (0, 1)
+    labels = [run.label for run in protocol.runs()]
+    assert labels == ["ge__rho=-1.0,sigma=0.1", "ge__rho=-4.0,sigma=0.1", "dqn"]
+    assert protocol.runs()[0].config == {
+        "hidden_sizes": [16],
+        "learning_starts": 20,
+        "rho": -1.0,
+        "sigma": 0.1,
+    }
+
+
+MALFORMED = [
+    ("unknown key", TINY + "colour: blue\n", r"colour: unknown key; allowed keys: \['name'"),
+    (
+        "nested unknown key",
+        TINY.replace("eval_episodes: 1", "eval_episodes: 1, epochs: 3"),
+        "budget.epochs: unknown key",
+    ),
+    (
+        "wrong type",
+        TINY.replace("iterations: 2", "iterations: two"),
+        "budget.iterations: must be an integer >= 1, got 'two'",
+    ),
+    (
+        "bad name",
+        TINY.replace("name: tiny-chain", "name: Tiny_Chain"),
+        r"name: must match \[a-z0-9-\]\+",
+    ),
+    (
+        "unknown algorithm",
+        TINY.replace("algorithm: dqn", "algorithm: c52"),
+        "agents.dqn.algorithm: unknown algorithm 'c52'; allowed",
+    ),
+    ("unknown env", TINY.replace("ChainMDP-v0", "Chain-v9"), "env.id: unknown env ID 'Chain-v9'"),
+    (
+        "empty agents",
+        TINY.split("agents:")[0] + "agents: {}\nseeds: 3\nbudget: {iterations: 2}\n",
+        "agents: must map at least one agent",
+    ),
+    (
+        "negative seeds",
+        TINY.replace("seeds: 3", "seeds: [0, -1]"),
+        r"seeds\[1\]: must be an integer >= 0, got -1",
+    ),
+    (
+        "bad grid",
+        TINY + "grid:\n  ge: {rho: -1.0}\n",
+        "grid.ge.rho: must be a non-empty list of values",
+    ),
+    ("grid of an unknown agent", TINY + "grid:\n  c51: {rho: [-1.0]}\n", "grid.c51: unknown key"),
+    (
+        "unknown config field",
+        TINY.replace("learning_starts: 20}", "learning_starts: 20, lr: 1}"),
+        "agents.ge.config: unknown config field 'lr'",
+    ),
+    ("bad env kwargs", TINY.replace("n: 5", "n: 2"), "env.kwargs: n must be an integer >= 3"),
+    ("missing key", TINY.replace("seeds: 3\n", ""), "seeds: required key is missing"),
+    ("unknown scale", TINY, "scales: unknown scale 'huge'"),
+    ("not yaml", "name: [unclosed\n", "not valid YAML"),
+]
+
+
+@pytest.mark.parametrize("case, text, message", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_a_malformed_protocol_gives_one_line_naming_file_and_key(
+    case, text, message, write_protocol, capsys, tmp_path
+):
+    path = write_protocol(text)
+    scale = ["--scale", "huge"] if case == "unknown scale" else []
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), *scale, "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert str(path) in err
+    assert __import__("re").search(message, err), err
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+def test_cli_errors_have_no_traceback_in_a_fresh_process(write_protocol, tmp_path):
+    path = write_protocol(TINY.replace("algorithm: dqn", "algorithm: c52"))
+    result = subprocess.run(
+        [sys.executable, "-m", "eval_protocols.cli", "run", str(path)],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("command", ["list", "run", "plot", "report"])
+def test_every_command_has_help(command):
+    result = subprocess.run(
+        [sys.executable, "-m", "eval_protocols.cli", command, "--help"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0 and "usage: ge-eval" in result.stdout
+
+
+def test_list_prints_one_line_per_builtin_protocol(capsys):
+    assert main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == spec.builtin_names()
+
+
+def test_seed_schedule_is_the_documented_derivation():
+    import hashlib
+
+    import numpy as np
+
+    def h(text):
+        return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big")
+
+    expected = np.random.SeedSequence([3, h("p"), h("ge"), h("rho=-1.0")]).generate_state(
+        3, np.uint32
+    )
+    assert run_seeds("p", "ge", "rho=-1.0", 3) == tuple(int(x) for x in expected)
+    assert (
+        run_seeds("p", "ge", "", 3) != run_seeds("p", "dqn", "", 3) != run_seeds("p", "ge", "", 4)
+    )
