@@ -155,3 +155,11 @@ def test_trajectories_are_recorded_at_the_chosen_iterations(write_protocol, tmp_
     assert sorted(set(rows[:, 0])) == [0, 2]
     assert len(rows) == 4 * 16  # 4 episodes of 15 steps plus their reset observation
     assert np.all((rows[:, 3] >= -1.2) & (rows[:, 3] <= 0.6))  # positions
+
+
+@pytest.mark.slow
+def test_the_ray_executor_writes_the_same_bytes_as_the_local_one(tiny, tmp_path):
+    run(tiny, tmp_path / "local", jobs=1)
+    statuses = run_protocol(spec.load(str(tiny)), tmp_path / "ray", executor="ray", progress=False)
+    assert set(statuses.values()) == {"done"}
+    assert csv_bytes(tmp_path / "ray") == csv_bytes(tmp_path / "local")
