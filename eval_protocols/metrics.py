@@ -68,14 +68,19 @@ def mean_with_ci(
 
 
 def episodes_to_solve(values: np.ndarray, threshold: float, window: int) -> float:
-    """First episode (from 0) whose windowed value reaches ``threshold``; NaN if none.
+    """First episode (from 0) whose full window's mean reaches ``threshold``; NaN if none.
+
+    Only full windows count (episodes ``window - 1`` on), as SPEC 6 defines "solved": the mean
+    of the last ``window`` episodes, so one lucky early episode does not solve a task.
 
     Args:
         values: shape (E,), one run's per-episode metric.
         threshold: the windowed value that counts as solved.
         window: episodes per window.
     """
-    reached = np.flatnonzero(windowed_return(values, window) >= threshold)
+    windowed = windowed_return(values, window)
+    reached = np.flatnonzero(windowed >= threshold)
+    reached = reached[reached >= min(window, len(windowed)) - 1]
     return float(reached[0]) if len(reached) else float("nan")
 
 
@@ -141,8 +146,9 @@ def aggregate_scores(
     """IQM, mean, median and optimality gap with stratified bootstrap 95% CIs (rliable).
 
     Args:
-        score_matrices: {agent: matrix of size (num_runs x num_tasks)} of normalized scores
-            (1 = optimal, so the optimality gap is the shortfall from 1).
+        score_matrices: {agent: matrix of size (num_runs x num_tasks)}. Normalize scores
+            across tasks yourself before aggregating several tasks (1 = optimal): the
+            optimality gap is the shortfall from 1, and is meaningless for raw scores.
         reps: bootstrap resamples.
         seed: seed of the resampling.
 

@@ -28,13 +28,22 @@ METRIC_LABELS = {
 
 
 def palette(labels) -> dict[str, tuple]:
-    """One colour per agent label: built-in algorithms keep theirs, others follow in order."""
+    """One colour per agent label.
+
+    A built-in algorithm's label keeps its colour in every figure; other labels take the next
+    colours in sorted order. The grid points of one label (``ge__rho=-1.0``, ...) are shades of
+    its colour, darkest first.
+    """
     colours = sns.color_palette("colorblind", 10)
-    mapping, spare = {}, iter(range(len(ALGORITHM_COLOURS), 100))
+    points: dict[str, list[str]] = {}
     for label in sorted(labels):
-        base = label.split("__")[0]
+        points.setdefault(label.split("__")[0], []).append(label)
+    mapping, spare = {}, iter(range(len(ALGORITHM_COLOURS), 1000))
+    for base, members in points.items():
         index = ALGORITHM_COLOURS.get(base)
-        mapping[label] = colours[(next(spare) if index is None else index) % len(colours)]
+        colour = colours[(next(spare) if index is None else index) % len(colours)]
+        shades = sns.dark_palette(colour, len(members) + 1, reverse=True)[: len(members)]
+        mapping.update(zip(members, [colour] if len(members) == 1 else shades, strict=True))
     return mapping
 
 

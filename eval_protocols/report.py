@@ -90,7 +90,11 @@ def report(folder: Path, protocol) -> str:
         "",
         f"env `{protocol.env_id}` {protocol.env_kwargs or ''}; metric: the paper's; final = mean "
         f"of the last {protocol.metrics.window} training episodes; "
-        f"solved = windowed metric >= {threshold}",
+        + (
+            "no solve threshold for this task"
+            if threshold is None
+            else f"solved = windowed metric >= {threshold}"
+        ),
         "",
     ]
     counts = {}

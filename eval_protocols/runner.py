@@ -1,9 +1,9 @@
 """Execute a protocol: every (agent x grid point x seed) run, resumable, on any executor.
 
 The seeds of one (agent, grid point) train in lockstep batches of at most ``MAX_LOCKSTEP``, cut
-in the protocol's seed order, so the batches depend on the protocol alone, never on ``--jobs`` or
-the executor. A seed's results do not depend on its batch-mates either (``ge_agents``), so a
-re-run that trains only the missing seeds writes the same bytes. Each batch is one job.
+in the protocol's seed order, never by ``--jobs`` or the executor; a resumed sweep trains only
+the missing seeds of a batch. Since a seed's results do not depend on its batch-mates
+(``ge_agents``), the files are the same bytes either way. Each batch is one job.
 
 Per run ``OUT/<protocol>/runs/<label>/seed-<seed>``:
 
@@ -114,7 +114,7 @@ class TrajectoryRecorder(gym.Wrapper):
         return result
 
 
-def plan(protocol: Protocol, out: Path) -> list[Job]:
+def plan(protocol: Protocol, out: Path, record_wall_time: bool = False) -> list[Job]:
     """Every job of ``protocol`` whose runs are not all finished under ``out``."""
     jobs = []
     for run in protocol.runs():
@@ -125,7 +125,7 @@ def plan(protocol: Protocol, out: Path) -> list[Job]:
                 s for s in batch if not (run_dir(out, protocol, run) / f"seed-{s}.csv").exists()
             )
             if todo:
-                jobs.append(Job(protocol, run, todo, out))
+                jobs.append(Job(protocol, run, todo, out, record_wall_time))
     return jobs
 
 
@@ -187,10 +187,20 @@ def execute(job: Job, progress: bool = False) -> dict[int, str]:
     try:
         return _train_and_write(job, folder, seeds, progress)
     except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
-        reason = traceback.format_exc()
-        for seed in job.seeds:
-            write_text_atomic(folder / f"seed-{seed}.failed.txt", reason)
-        return {seed: reason.strip().splitlines()[-1] for seed in job.seeds}
+        return record_failure(job, traceback.format_exc())
+
+
+def record_failure(job: Job, reason: str) -> dict[int, str]:
+    """Write the reason beside every run of ``job`` that did not finish; return the statuses."""
+    folder = run_dir(job.out, job.protocol, job.run)
+    statuses = {}
+    for seed in job.seeds:
+        if (folder / f"seed-{seed}.csv").exists():
+            statuses[seed] = "done"
+            continue
+        write_text_atomic(folder / f"seed-{seed}.failed.txt", reason)
+        statuses[seed] = reason.strip().splitlines()[-1]
+    return statuses
 
 
 def _train_and_write(job: Job, folder: Path, seeds, progress: bool) -> dict[int, str]:
@@ -327,7 +337,7 @@ def run_protocol(
 ) -> dict[str, str]:
     """Run every unfinished job of ``protocol``; return {"<label>/seed-<s>": status}."""
     write_protocol(protocol, out)
-    todo = [Job(j.protocol, j.run, j.seeds, j.out, record_wall_time) for j in plan(protocol, out)]
+    todo = plan(protocol, out, record_wall_time)
     total = sum(len(j.seeds) for j in todo)
     bar = tqdm(total=total, desc=protocol.name, unit="run", disable=not progress)
     results: dict[str, str] = {}
@@ -356,7 +366,11 @@ def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int) -> None:
     ) as pool:
         futures = {pool.submit(execute, job): job for job in todo}
         for future in concurrent.futures.as_completed(futures):
-            collect(futures[future], future.result())
+            try:
+                statuses = future.result()
+            except Exception as error:  # noqa: BLE001 - a worker died (killed, out of memory)
+                statuses = record_failure(futures[future], f"worker failed: {error!r}\n")
+            collect(futures[future], statuses)
 
 
 def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
@@ -376,4 +390,9 @@ def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
     pending = {remote.remote(job): job for job in todo}
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
-        collect(pending.pop(ready[0]), ray.get(ready[0]))
+        job = pending.pop(ready[0])
+        try:
+            statuses = ray.get(ready[0])
+        except Exception as error:  # noqa: BLE001 - a Ray worker or node died
+            statuses = record_failure(job, f"Ray task failed: {error!r}\n")
+        collect(job, statuses)

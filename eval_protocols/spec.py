@@ -23,17 +23,8 @@ import ge_envs
 from ge_agents import ALGORITHMS, LearnerConfig
 
 NAME_PATTERN = re.compile(r"^[a-z0-9-]+$")
-TOP_KEYS = {
-    "name": "required",
-    "description": "",
-    "env": "required",
-    "agents": "required",
-    "seeds": "required",
-    "budget": "required",
-    "metrics": {},
-    "grid": {},
-    "scales": {},
-}
+TOP_KEYS = ("name", "description", "env", "agents", "seeds", "budget", "metrics", "grid", "scales")
+REQUIRED_KEYS = ("name", "env", "agents", "seeds", "budget")
 ENV_KEYS = ("id", "kwargs")
 AGENT_KEYS = ("algorithm", "config")
 BUDGET_KEYS = ("iterations", "episodes_per_iteration", "eval_episodes")
@@ -278,24 +269,45 @@ def _check_grid(
                         "config": {**agents[label].config, key: v},
                     },
                 )
+            if len({str(v) for v in values}) != len(values):
+                _fail(source, f"grid.{label}.{key}", f"repeats a value: {values!r}")
         grid[label] = {k: list(v) for k, v in axes.items()}
     return grid
 
 
 def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
-    """Validate a protocol mapping (from ``source``), applying the named ``scale`` first."""
-    raw = _check_keys(
-        source, "", raw, TOP_KEYS, [k for k, v in TOP_KEYS.items() if v == "required"]
-    )
+    """Validate a protocol mapping (from ``source``), applying the named ``scale`` first.
+
+    Every scale is validated, used or not, so a typo in one is found at once.
+    """
+    raw = _check_keys(source, "", raw, TOP_KEYS, REQUIRED_KEYS)
     scales = raw.get("scales", {}) or {}
     if not isinstance(scales, dict) or not all(isinstance(v, dict) for v in scales.values()):
         _fail(source, "scales", "must map scale names to mappings of overrides")
-    if scale is not None:
-        if scale not in scales:
-            _fail(source, "scales", f"unknown scale {scale!r}; this protocol has {list(scales)}")
-        if "scales" in scales[scale] or "name" in scales[scale]:
-            _fail(source, f"scales.{scale}", "may not override name or scales")
-        raw = _deep_merge(raw, scales[scale])
+    if scale is None:
+        for other in scales:  # a typo in any scale is an error now, not when it is used
+            _check_scale(raw, source, other)
+        return _parse_resolved(raw, source)
+    if scale not in scales:
+        _fail(source, "scales", f"unknown scale {scale!r}; this protocol has {list(scales)}")
+    return _check_scale(raw, source, scale)
+
+
+def _check_scale(raw: dict, source: str, scale: str) -> Protocol:
+    """The protocol with ``scales[scale]`` merged in; errors say they come from that scale."""
+    overrides = raw["scales"][scale]
+    if "scales" in overrides or "name" in overrides:
+        _fail(source, f"scales.{scale}", "may not override name or scales")
+    try:
+        merged = _check_keys(source, "", _deep_merge(raw, overrides), TOP_KEYS, REQUIRED_KEYS)
+        return _parse_resolved(merged, source)
+    except ProtocolError as error:
+        detail = str(error).removeprefix(f"{source}: ")
+        raise ProtocolError(f"{source}: scales.{scale} applied: {detail}") from None
+
+
+def _parse_resolved(raw: dict, source: str) -> Protocol:
+    """Validate a protocol mapping whose scale, if any, is already merged in."""
     name = raw["name"]
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
         _fail(source, "name", f"must match [a-z0-9-]+, got {name!r}")

@@ -107,6 +107,8 @@ def train(args: argparse.Namespace) -> None:
     """Run ``ge-train`` for parsed arguments."""
     if args.algorithm not in ALGORITHMS:
         raise UsageError(f"unknown algorithm {args.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
+    if len(set(args.seeds)) != len(args.seeds):
+        raise UsageError(f"--seeds repeats a seed: {args.seeds}")
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     try:

@@ -5,8 +5,9 @@ a parameter distribution q_phi(theta) (``ge_agents.posteriors``) and an acting r
 ``Learner`` composes them with a replay buffer and a target copy; ``ge_agents.algorithms`` names
 the choices. Every tensor carries a leading seed axis S, every seed owns a ``np.random.Generator``
 and a ``torch.Generator`` derived from its seed alone, and the per-seed losses are summed, so
-seed s follows the same run whichever seeds share its batch (up to float rounding of batched
-matrix products). Adam is elementwise, so summing the losses keeps the seeds' updates apart.
+seed s follows the same run whichever seeds share its batch: bit for bit with one torch thread
+(``ge_agents.networks`` says how), as the package runs. Adam is elementwise, so summing the
+losses keeps the seeds' updates apart.
 
 Deviations from the paper, each with its reason:
 
@@ -37,7 +38,7 @@ from ge_agents.posteriors import Noise
 if TYPE_CHECKING:
     from ge_agents.algorithms import Algorithm
 
-STATE_FORMAT = 1
+STATE_FORMAT = 2
 
 
 def seed_streams(seed: int) -> tuple[np.random.Generator, torch.Generator]:
@@ -236,7 +237,10 @@ class Learner:
     # ---- saving -------------------------------------------------------------------------------
 
     def state(self, seed_index: int | None = None) -> dict[str, Any]:
-        """Everything ``load`` restores (not the replay buffer), optionally for one seed only."""
+        """Everything ``load`` restores, random streams included (not the replay buffer).
+
+        With ``seed_index``, the state of that seed alone, loadable into a one-seed agent.
+        """
         state = {
             "format": STATE_FORMAT,
             "algorithm": self.algorithm.name,
@@ -245,6 +249,8 @@ class Learner:
             "spaces": [self.obs_dim, self.num_actions],
             "counters": [self.env_steps, self.updates],
             "heads": torch.from_numpy(self.heads.copy()),
+            "numpy_streams": [rng.bit_generator.state for rng in self.rngs],
+            "torch_streams": [g.get_state() for g in self.generators],
             "online": self.online.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -252,7 +258,8 @@ class Learner:
         if seed_index is None:
             return copy.deepcopy(state)
         state = _select_seeds(state, seed_index, self.num_seeds)
-        state["seeds"] = [self.seeds[seed_index]]
+        for key in ("seeds", "numpy_streams", "torch_streams"):
+            state[key] = state[key][seed_index : seed_index + 1]
         return state
 
     def save(self, path, seed_index: int | None = None) -> None:
@@ -262,6 +269,8 @@ class Learner:
     def load(self, path) -> None:
         """Restore a saved state of the same algorithm and shape (``weights_only=True``)."""
         state = torch.load(path, weights_only=True)
+        if state.get("format") != STATE_FORMAT:
+            raise ValueError(f"{path} has state format {state.get('format')}, not {STATE_FORMAT}")
         expected = {
             "algorithm": self.algorithm.name,
             "spaces": [self.obs_dim, self.num_actions],
@@ -282,3 +291,7 @@ class Learner:
         self.optimizer.load_state_dict(state["optimizer"])
         self.env_steps, self.updates = state["counters"]
         self.heads = state["heads"].numpy().copy()
+        for rng, saved in zip(self.rngs, state["numpy_streams"], strict=True):
+            rng.bit_generator.state = saved
+        for generator, saved in zip(self.generators, state["torch_streams"], strict=True):
+            generator.set_state(saved)

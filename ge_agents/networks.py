@@ -128,7 +128,3 @@ class QNetwork(nn.Module):
         """Draw a new held theta for the seeds whose index is in ``seeds``."""
         for layer in self.layers:
             layer.resample(seeds, generators)
-
-    def entropy(self) -> torch.Tensor:
-        """H(q_phi) per seed, shape (S,)."""
-        return self.entropy_of(self.params()[2])

@@ -36,7 +36,8 @@ def ge_loss(
     """GE's loss, the minibatch estimate of eq. (7) divided by |B| (SPEC 3 "GE details").
 
     ``mean_j (Q_theta_j(s_j, a_j) - x_j)^2 / (2 sigma^2) - entropy_scale * H(q_phi)``, with the
-    theta_j already drawn into ``q`` and ``entropy`` of shape (S,); ``entropy_scale`` = 1 / |B|.
+    theta_j already drawn into ``q`` and ``entropy`` of shape (S,); ``entropy_scale`` is
+    1 / |B| by default (``LearnerConfig.entropy_scale`` overrides it).
     """
     return gaussian_nll_loss(q, target, mask, sigma) - entropy_scale * entropy
 

@@ -92,6 +92,8 @@ def train_lockstep(
         Each seed's final ``agent.state(i)`` (None without ``state``), taken when it finished.
     """
     S = len(envs)
+    if eval_episodes and (eval_envs is None or len(eval_envs) != S):
+        raise ValueError(f"eval_episodes={eval_episodes} needs eval_envs, one per env ({S})")
     seeds = list(agent.seeds if seeds is None else seeds)
     eval_env_seeds = list(env_seeds if eval_env_seeds is None else eval_env_seeds)
     snapshot = getattr(agent, "state", None)

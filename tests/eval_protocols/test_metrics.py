@@ -31,6 +31,7 @@ def test_episodes_to_solve_is_the_first_episode_whose_window_reaches_the_thresho
     assert episodes_to_solve([0, 0, 11, 11, 11], threshold=10, window=2) == 3
     assert episodes_to_solve([11, 0, 0], threshold=10, window=1) == 0
     assert np.isnan(episodes_to_solve([0, 5, 9], threshold=10, window=2))
+    assert np.isnan(episodes_to_solve([11, 0, 0, 0], threshold=10, window=2))  # only full windows
 
 
 def test_state_visit_frequency_is_the_windowed_visit_indicator():

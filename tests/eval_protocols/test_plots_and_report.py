@@ -43,7 +43,9 @@ def test_curves_draw_one_line_and_one_band_per_agent_with_the_papers_axes(chain_
 def test_palette_gives_an_algorithm_the_same_colour_in_every_figure():
     first = plots.palette(["ge", "dqn"])
     second = plots.palette(["dqn", "noisynet", "ge", "ge__rho=-1.0"])
-    assert first["ge"] == second["ge"] == second["ge__rho=-1.0"] and first["dqn"] == second["dqn"]
+    assert first["ge"] == second["ge"] and first["dqn"] == second["dqn"]
+    grid = plots.palette(["ge__rho=-1.0", "ge__rho=-4.0", "dqn"])
+    assert grid["ge__rho=-1.0"] != grid["ge__rho=-4.0"]
 
 
 def test_visit_and_trajectory_figures_label_their_axes():

@@ -95,6 +95,21 @@ MALFORMED = [
     ("missing key", TINY.replace("seeds: 3\n", ""), "seeds: required key is missing"),
     ("unknown scale", TINY, "scales: unknown scale 'huge'"),
     ("not yaml", "name: [unclosed\n", "not valid YAML"),
+    (
+        "typo in a scale",
+        TINY.replace("quick: {seeds: 2}", "quick: {seedz: 2}"),
+        "scales.quick applied: seedz: unknown key",
+    ),
+    (
+        "bad value in a scale",
+        TINY.replace("quick: {seeds: 2}", "quick: {budget: {iterations: 0}}"),
+        "scales.quick applied: budget.iterations: must be an integer >= 1",
+    ),
+    (
+        "repeated grid value",
+        TINY + "grid:\n  ge: {rho: [-1.0, -1.0]}\n",
+        "grid.ge.rho: repeats a value",
+    ),
 ]
 
 

@@ -93,3 +93,14 @@ def test_one_seed_of_a_lockstep_agent_saves_as_a_single_agent(tmp_path):
     np.testing.assert_array_equal(
         single.q_values(obs, False), batch.q_values(np.stack([obs] * 3), False)[1]
     )
+
+
+def test_load_restores_the_random_streams(tmp_path):
+    agent, env = chain_agent("ge", learning_starts=50)
+    run_steps(agent, env, 120)
+    agent.save(tmp_path / "ge.pt")
+    restored, _ = chain_agent("ge", learning_starts=50, seed=42)
+    restored.load(tmp_path / "ge.pt")
+    obs = np.tril(np.ones((10, 10), dtype=np.float32))[2]
+    for _ in range(3):  # the same theta ~ q draws as the saved agent would make next
+        np.testing.assert_array_equal(restored.q_values(obs), agent.q_values(obs))

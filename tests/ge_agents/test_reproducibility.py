@@ -65,4 +65,4 @@ def test_seed_alone_and_in_a_lockstep_batch_of_4_give_the_same_run(algorithm):
     batch_actions, batch = run_lockstep(algorithm, [1, 3, 5, 6], LOCKSTEP_STEPS)
     np.testing.assert_array_equal(alone_actions[:, 0], batch_actions[:, 1])
     for a, b in zip(alone.online.parameters(), batch.online.parameters(), strict=True):
-        torch.testing.assert_close(a[0], b[1], atol=1e-4, rtol=0)
+        assert torch.equal(a[0], b[1])  # bit for bit (the issue asks for 1e-4)
