@@ -43,15 +43,26 @@ def _summaries(folder: Path) -> dict[tuple[str, int], dict]:
     }
 
 
-def _table(train: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
+def _final_greedy(evals: pd.DataFrame) -> str:
+    """Mean and 95% CI over runs of each run's greedy eval metric in its last iteration."""
+    if evals.empty:
+        return "n/a"
+    last = evals[evals["iteration"] == evals.groupby("seed")["iteration"].transform("max")]
+    per_run = last.groupby("seed")["metric"].mean().to_numpy()
+    mean, low, high = mean_with_ci(per_run[:, None])
+    return f"{mean[0]:.3f} [{low[0]:.3f}, {high[0]:.3f}]"
+
+
+def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
+    train, evals = frame[frame["phase"] == "train"], frame[frame["phase"] == "eval"]
     window = protocol.metrics.window
     threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
     matrices = score_matrices([train], window)
     aggregates = aggregate_scores(matrices) if matrices else {}
     lines = [
         "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI] "
-        "| episodes to solve, median (solved/runs) |",
-        "|---|---|---|---|---|",
+        "| episodes to solve, median (solved/runs) | final greedy eval metric, mean [95% CI] |",
+        "|---|---|---|---|---|---|",
     ]
     for agent, rows in train.groupby("agent", sort=True):
         runs = [run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")]
@@ -67,7 +78,8 @@ def _table(train: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
         lines.append(
             f"| {agent} | {counts.get(agent, len(runs))} "
             f"| {mean[0]:.3f} [{low[0]:.3f}, {high[0]:.3f}] "
-            f"| {iqm[0]:.3f} [{iqm[1]:.3f}, {iqm[2]:.3f}] | {solve} |"
+            f"| {iqm[0]:.3f} [{iqm[1]:.3f}, {iqm[2]:.3f}] | {solve} "
+            f"| {_final_greedy(evals[evals['agent'] == agent])} |"
         )
     return lines
 
@@ -82,7 +94,7 @@ def report(folder: Path, protocol) -> str:
     for path in Path(folder).glob("runs/*/seed-*.failed.txt"):
         failed[path.parent.name] = failed.get(path.parent.name, 0) + 1
     is_lucky = np.array(
-        [(a, s) in lucky for a, s in zip(train["agent"], train["seed"], strict=True)]
+        [(a, s) in lucky for a, s in zip(frame["agent"], frame["seed"], strict=True)], dtype=bool
     )
     threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
     lines = [
@@ -103,13 +115,13 @@ def report(folder: Path, protocol) -> str:
         lucky_runs = sum((agent, s) in lucky for s in rows["seed"].unique())
         counts[agent] = f"{finished}/{finished + failed.get(agent, 0)} ({lucky_runs})"
     if (~is_lucky).any():
-        lines += _table(train[~is_lucky], protocol, counts)
+        lines += _table(frame[~is_lucky], protocol, counts)
     if is_lucky.any():
         lines += [
             "",
             "Lucky starts, apart: runs whose untrained greedy policy already reaches sN (SPEC 6).",
             "",
-            *_table(train[is_lucky], protocol, {}),
+            *_table(frame[is_lucky], protocol, {}),
         ]
     if failed:
         lines += [
