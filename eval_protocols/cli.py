@@ -53,7 +53,7 @@ def build_parser() -> Parser:
         "--jobs",
         type=int,
         default=os.cpu_count() or 1,
-        help="local worker processes (default: cores)",
+        help="local worker processes (default: cores; not used with --executor ray)",
     )
     run.add_argument(
         "--executor", choices=["local", "ray"], default="local", help="where runs execute"

@@ -179,13 +179,16 @@ def _is_finite(agent, i: int) -> bool:
     return online is None or bool(torch.isfinite(online.phi[i]).all())
 
 
-def execute(job: Job, progress: bool = False) -> dict[int, str]:
-    """Train one lockstep batch and write its files; return {seed: "done" | failure reason}."""
+def execute(job: Job, episodes_done=None) -> dict[int, str]:
+    """Train one lockstep batch and write its files; return {seed: "done" | failure reason}.
+
+    ``episodes_done.put(1)``, if given (a queue), is called after every training episode.
+    """
     protocol, run = job.protocol, job.run
     folder = run_dir(job.out, protocol, run)
     seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for s in job.seeds]
     try:
-        return _train_and_write(job, folder, seeds, progress)
+        return _train_and_write(job, folder, seeds, episodes_done)
     except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
         return record_failure(job, traceback.format_exc())
 
@@ -203,7 +206,7 @@ def record_failure(job: Job, reason: str) -> dict[int, str]:
     return statuses
 
 
-def _train_and_write(job: Job, folder: Path, seeds, progress: bool) -> dict[int, str]:
+def _train_and_write(job: Job, folder: Path, seeds, episodes_done) -> dict[int, str]:
     protocol, run, budget, metrics = (
         job.protocol,
         job.run,
@@ -253,6 +256,8 @@ def _train_and_write(job: Job, folder: Path, seeds, progress: bool) -> dict[int,
         rows[episode.seed].append(row)
         if episode.phase != "train":
             return
+        if episodes_done is not None:
+            episodes_done.put(1)
         if metrics.state_visits:
             visited = envs[i].get_wrapper_attr("visited")
             n = envs[i].unwrapped.n
@@ -270,7 +275,7 @@ def _train_and_write(job: Job, folder: Path, seeds, progress: bool) -> dict[int,
         eval_envs=eval_envs,
         eval_episodes=budget.eval_episodes,
         episodes_per_iteration=budget.episodes_per_iteration,
-        progress=progress,
+        progress=False,
         seeds=list(job.seeds),
         eval_env_seeds=[s.eval_env_seed for s in seeds],
     )
@@ -339,7 +344,10 @@ def run_protocol(
     write_protocol(protocol, out)
     todo = plan(protocol, out, record_wall_time)
     total = sum(len(j.seeds) for j in todo)
-    bar = tqdm(total=total, desc=protocol.name, unit="run", disable=not progress)
+    bar = tqdm(total=total, desc=f"{protocol.name} runs", unit="run", disable=not progress)
+    episodes = tqdm(
+        total=total * protocol.budget.episodes, desc="episodes", unit="ep", disable=not progress
+    )
     results: dict[str, str] = {}
 
     def collect(job: Job, statuses: dict[int, str]) -> None:
@@ -352,25 +360,45 @@ def run_protocol(
     elif jobs <= 1:
         _worker_init()
         for job in todo:
-            collect(job, execute(job, progress=progress))
+            collect(job, execute(job, _BarQueue(episodes)))
     else:
-        _run_pool(todo, collect, jobs)
+        _run_pool(todo, collect, jobs, episodes)
     bar.close()
+    episodes.close()
     return results
 
 
-def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int) -> None:
+class _BarQueue:
+    """A queue-like ``put`` that advances a progress bar (for in-process runs)."""
+
+    def __init__(self, bar: tqdm):
+        self.bar = bar
+
+    def put(self, count: int) -> None:
+        self.bar.update(count)
+
+
+def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm) -> None:
     context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(
-        jobs, mp_context=context, initializer=_worker_init
-    ) as pool:
-        futures = {pool.submit(execute, job): job for job in todo}
-        for future in concurrent.futures.as_completed(futures):
-            try:
-                statuses = future.result()
-            except Exception as error:  # noqa: BLE001 - a worker died (killed, out of memory)
-                statuses = record_failure(futures[future], f"worker failed: {error!r}\n")
-            collect(futures[future], statuses)
+    with (
+        context.Manager() as manager,
+        concurrent.futures.ProcessPoolExecutor(
+            jobs, mp_context=context, initializer=_worker_init
+        ) as pool,
+    ):
+        queue = manager.Queue()  # workers report finished episodes for the progress bar
+        futures = {pool.submit(execute, job, queue): job for job in todo}
+        while futures:
+            done, _ = concurrent.futures.wait(futures, timeout=0.2, return_when="FIRST_COMPLETED")
+            while not queue.empty():
+                episodes.update(queue.get())
+            for future in done:
+                job = futures.pop(future)
+                try:
+                    statuses = future.result()
+                except Exception as error:  # noqa: BLE001 - a worker died (killed, out of memory)
+                    statuses = record_failure(job, f"worker failed: {error!r}\n")
+                collect(job, statuses)
 
 
 def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
