@@ -101,3 +101,27 @@ def test_dqn_reaches_windowed_return_150_on_cartpole_within_50000_steps():
         stop=lambda: best[0] >= 150 or agent.env_steps >= 50_000,
     )
     assert best[0] >= 150, (best[0], agent.env_steps)
+
+
+@pytest.mark.slow
+def test_ge_widens_the_weights_of_states_it_has_not_visited():
+    """SPEC 6, the README's "why GE escapes": the entropy term, with no data gradient on the
+    weights that unvisited states use, grows their sigma steadily (Adam steps of ~lr)."""
+    seed = unlucky_seeds("ge", 50, 1)[0]
+    env = gym.make("ChainMDP-v0", n=50)
+    agent = make_agent("ge", env.observation_space, env.action_space, seed=seed)
+    obs, _ = env.reset(seed=0)
+    visited = set()
+    for _ in range(2000):
+        action = agent.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(obs, action, reward, next_obs, terminated, truncated)
+        agent.update()
+        visited.add(info["state"])
+        obs = env.reset()[0] if terminated or truncated else next_obs
+    unvisited = sorted(set(range(50)) - visited)
+    assert len(unvisited) > 10  # still stuck near s1
+    _, scales, _ = agent.online.params()
+    sigma = scales[0]["weight_sigma"][0].detach()  # (inputs, hidden): input i is on in states >= i
+    assert sigma[unvisited].mean() > 2.5 * 0.017  # from 0.017 at the start
+    assert sigma[unvisited].mean() > sigma[sorted(visited)].mean()
