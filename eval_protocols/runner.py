@@ -153,10 +153,13 @@ def _make_agent(run: Run, env: gym.Env, agent_seeds: list[int]):
 
 
 def _initial_greedy_reaches(
-    protocol: Protocol, agent, env: gym.Env, count: int
+    protocol: Protocol, run: Run, agent, env: gym.Env, count: int
 ) -> list[bool | None]:
-    """Chain only: whether each seed's untrained greedy policy reaches sN (SPEC 6)."""
-    if not protocol.env_id.endswith("ChainMDP-v0"):
+    """Chain only: whether each seed's untrained greedy policy reaches sN (SPEC 6).
+
+    Not asked of outside agents: their greedy acting might draw from their random streams.
+    """
+    if not protocol.env_id.endswith("ChainMDP-v0") or is_outside_agent(run.algorithm):
         return [None] * count
     reaches = []
     for i in range(count):
@@ -185,10 +188,9 @@ def execute(job: Job, episodes_done=None) -> dict[int, str]:
     ``episodes_done.put(1)``, if given (a queue), is called after every training episode.
     """
     protocol, run = job.protocol, job.run
-    folder = run_dir(job.out, protocol, run)
     seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for s in job.seeds]
     try:
-        return _train_and_write(job, folder, seeds, episodes_done)
+        return _train_and_write(job, seeds, episodes_done)
     except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
         return record_failure(job, traceback.format_exc())
 
@@ -206,42 +208,44 @@ def record_failure(job: Job, reason: str) -> dict[int, str]:
     return statuses
 
 
-def _train_and_write(job: Job, folder: Path, seeds, episodes_done) -> dict[int, str]:
-    protocol, run, budget, metrics = (
-        job.protocol,
-        job.run,
-        job.protocol.budget,
-        job.protocol.metrics,
-    )
+def _make_envs(protocol: Protocol, count: int, record: bool) -> list[gym.Env]:
+    """``count`` envs of the protocol, with the recorders its metrics ask for if ``record``."""
     gym.register_envs(ge_envs)
-    S = len(job.seeds)
-    envs = [gym.make(protocol.env_id, **protocol.env_kwargs) for _ in range(S)]
-    if metrics.state_visits:
+    envs = [gym.make(protocol.env_id, **protocol.env_kwargs) for _ in range(count)]
+    if record and protocol.metrics.state_visits:
         envs = [VisitRecorder(env) for env in envs]
-    if metrics.trajectory_iterations:
+    if record and protocol.metrics.trajectory_iterations:
         envs = [TrajectoryRecorder(env) for env in envs]
-    eval_envs = [gym.make(protocol.env_id, **protocol.env_kwargs) for _ in range(S)]
-    agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
-    initial = _initial_greedy_reaches(protocol, agent, eval_envs[0], S)
-    index = {seed: i for i, seed in enumerate(job.seeds)}
-    rows = {seed: [] for seed in job.seeds}
-    visits = {seed: [] for seed in job.seeds}
-    trajectories = {seed: [] for seed in job.seeds}
-    failed: dict[int, str] = {}
-    start = time.perf_counter()
+    return envs
 
-    def record(episode: Episode) -> None:
-        i = index[episode.seed]
-        if episode.seed in failed:
+
+class RunRecorder:
+    """Collects the rows and sidecar records of one lockstep batch, then writes each run's files.
+
+    A seed whose parameters turn non-finite (a NaN loss) is marked failed and recorded no more;
+    its batch-mates go on, since seeds never read each other's parameters.
+    """
+
+    def __init__(self, job: Job, agent, envs: list[gym.Env], episodes_done=None):
+        self.job, self.agent, self.envs, self.episodes_done = job, agent, envs, episodes_done
+        self.index = {seed: i for i, seed in enumerate(job.seeds)}
+        self.rows = {seed: [] for seed in job.seeds}
+        self.visits = {seed: [] for seed in job.seeds}
+        self.trajectories = {seed: [] for seed in job.seeds}
+        self.failed: dict[int, str] = {}
+
+    def record(self, episode: Episode) -> None:
+        """``train_lockstep``'s ``on_episode``: one result row, and visits and trajectories."""
+        protocol, run, seed = self.job.protocol, self.job.run, episode.seed
+        if seed in self.failed:
             return
-        if not _is_finite(agent, i):
-            failed[episode.seed] = (
-                f"non-finite parameters (NaN loss) by env step {episode.env_steps}"
-            )
+        if not _is_finite(self.agent, self.index[seed]):
+            self.failed[seed] = f"non-finite parameters (NaN loss) by env step {episode.env_steps}"
             return
         metric = ge_envs.paper_metric(
             protocol.env_id, episode.episode_return, episode.length, episode.terminated
         )
+        per_iteration = protocol.budget.episodes_per_iteration
         row = result_row(
             episode,
             protocol.name,
@@ -249,29 +253,61 @@ def _train_and_write(job: Job, folder: Path, seeds, episodes_done) -> dict[int, 
             run.label,
             run.algorithm,
             metric,
-            budget.episodes_per_iteration,
+            per_iteration,
         )
-        if not job.record_wall_time:
+        if not self.job.record_wall_time:
             row["wall_s"] = ""  # wall time is in the summary; the CSV stays byte-identical
-        rows[episode.seed].append(row)
-        if episode.phase != "train":
-            return
-        if episodes_done is not None:
-            episodes_done.put(1)
-        if metrics.state_visits:
-            visited = envs[i].get_wrapper_attr("visited")
-            n = envs[i].unwrapped.n
-            visits[episode.seed].append([episode.episode, *(int(s in visited) for s in range(n))])
-        if row["iteration"] in metrics.trajectory_iterations:
-            for step, obs in enumerate(envs[i].get_wrapper_attr("observations")):
-                trajectories[episode.seed].append([row["iteration"], episode.episode, step, *obs])
+        self.rows[seed].append(row)
+        if episode.phase == "train":
+            self._record_states(episode, row["iteration"])
 
+    def _record_states(self, episode: Episode, iteration: int) -> None:
+        env, seed = self.envs[self.index[episode.seed]], episode.seed
+        if self.episodes_done is not None:
+            self.episodes_done.put(1)
+        if self.job.protocol.metrics.state_visits:
+            visited = env.get_wrapper_attr("visited")
+            states = (int(s in visited) for s in range(env.unwrapped.n))
+            self.visits[seed].append([episode.episode, *states])
+        if iteration in self.job.protocol.metrics.trajectory_iterations:
+            for step, obs in enumerate(env.get_wrapper_attr("observations")):
+                self.trajectories[seed].append([iteration, episode.episode, step, *obs])
+
+    def write(self, seed: int, summary: dict) -> str:
+        """Write one run's files (its CSV last: its presence marks the run done)."""
+        folder = run_dir(self.job.out, self.job.protocol, self.job.run)
+        if seed in self.failed:
+            write_text_atomic(folder / f"seed-{seed}.failed.txt", self.failed[seed] + "\n")
+            return self.failed[seed]
+        env = self.envs[0]
+        if self.job.protocol.metrics.state_visits:
+            header = ["episode", *(f"s{k + 1}" for k in range(env.unwrapped.n))]
+            write_csv_atomic(folder / f"seed-{seed}.visits.csv", header, self.visits[seed])
+        if self.job.protocol.metrics.trajectory_iterations:
+            dim = int(np.prod(env.observation_space.shape))
+            header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
+            path = folder / f"seed-{seed}.trajectories.csv"
+            write_csv_atomic(path, header, self.trajectories[seed])
+        write_text_atomic(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
+        write_results(folder / f"seed-{seed}.csv", self.rows[seed])
+        (folder / f"seed-{seed}.failed.txt").unlink(missing_ok=True)
+        return "done"
+
+
+def _train_and_write(job: Job, seeds, episodes_done) -> dict[int, str]:
+    protocol, run, budget = job.protocol, job.run, job.protocol.budget
+    envs = _make_envs(protocol, len(job.seeds), record=True)
+    eval_envs = _make_envs(protocol, len(job.seeds), record=False)
+    agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
+    initial = _initial_greedy_reaches(protocol, run, agent, eval_envs[0], len(job.seeds))
+    recorder = RunRecorder(job, agent, envs, episodes_done)
+    start = time.perf_counter()
     train_lockstep(
         agent,
         envs,
         [s.env_seed for s in seeds],
         budget.episodes,
-        record,
+        recorder.record,
         eval_envs=eval_envs,
         eval_episodes=budget.eval_episodes,
         episodes_per_iteration=budget.episodes_per_iteration,
@@ -279,41 +315,24 @@ def _train_and_write(job: Job, folder: Path, seeds, episodes_done) -> dict[int, 
         seeds=list(job.seeds),
         eval_env_seeds=[s.eval_env_seed for s in seeds],
     )
-    wall = time.perf_counter() - start
-    for seed, derived in zip(job.seeds, seeds, strict=True):
-        if seed in failed:
-            write_text_atomic(folder / f"seed-{seed}.failed.txt", failed[seed] + "\n")
-            continue
-        if metrics.state_visits:
-            n = envs[0].unwrapped.n
-            write_csv_atomic(
-                folder / f"seed-{seed}.visits.csv",
-                ["episode", *(f"s{k + 1}" for k in range(n))],
-                visits[seed],
-            )
-        if metrics.trajectory_iterations:
-            dim = int(np.prod(envs[0].observation_space.shape))
-            header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
-            write_csv_atomic(folder / f"seed-{seed}.trajectories.csv", header, trajectories[seed])
-        summary = {
-            "protocol": protocol.name,
-            "run": run.label,
-            "agent": run.agent,
-            "grid_point": run.grid_point,
-            "algorithm": run.algorithm,
-            "config": run.config,
-            "seed": seed,
-            **derived._asdict(),
-            "lockstep_batch": list(job.seeds),
-            "episodes": budget.episodes,
-            "wall_s": round(wall, 3),
-            "initial_greedy_reaches": initial[index[seed]],
-            "versions": _versions(),
-        }
-        write_text_atomic(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
-        write_results(folder / f"seed-{seed}.csv", rows[seed])  # last: its presence marks done
-        (folder / f"seed-{seed}.failed.txt").unlink(missing_ok=True)
-    return {seed: failed.get(seed, "done") for seed in job.seeds}
+    common = {
+        "protocol": protocol.name,
+        "run": run.label,
+        "agent": run.agent,
+        "grid_point": run.grid_point,
+        "algorithm": run.algorithm,
+        "config": run.config,
+        "lockstep_batch": list(job.seeds),
+        "episodes": budget.episodes,
+        "wall_s": round(time.perf_counter() - start, 3),
+        "versions": _versions(),
+    }
+    return {
+        seed: recorder.write(
+            seed, {**common, "seed": seed, **derived._asdict(), "initial_greedy_reaches": reached}
+        )
+        for seed, derived, reached in zip(job.seeds, seeds, initial, strict=True)
+    }
 
 
 def _worker_init() -> None:
