@@ -143,7 +143,9 @@ def plot_folder(folder: Path, protocol) -> list[Path]:
     frame = load_results(folder)
     window, per_iteration = protocol.metrics.window, protocol.budget.episodes_per_iteration
     phases = [p for p in ("train", "eval") if (frame["phase"] == p).any()]
-    fig, axes = plt.subplots(1, len(phases), figsize=(5.5 * len(phases), 4), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(phases), figsize=(5.5 * len(phases), 4), squeeze=False, layout="constrained"
+    )
     for ax, phase in zip(axes[0], phases, strict=True):
         curves(frame[frame["phase"] == phase], window, per_iteration, ax=ax)
         ax.set_title({"train": "training episodes", "eval": "greedy evaluation"}[phase])
@@ -151,13 +153,15 @@ def plot_folder(folder: Path, protocol) -> list[Path]:
     written = save(fig, folder / "curves")
     visits = load_sidecars(folder, "visits")
     if not visits.empty:
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
         visit_frequency(visits, per_iteration, ax=ax)
         written += save(fig, folder / "visits")
     paths = load_sidecars(folder, "trajectories")
     if not paths.empty:
         chosen = protocol.metrics.trajectory_iterations
-        fig, axes = plt.subplots(1, len(chosen), figsize=(5 * len(chosen), 4), squeeze=False)
+        fig, axes = plt.subplots(
+            1, len(chosen), figsize=(5 * len(chosen), 4), squeeze=False, layout="constrained"
+        )
         for ax, iteration in zip(axes[0], chosen, strict=True):
             trajectories(paths, iteration, ax=ax)
         written += save(fig, folder / "trajectories")
