@@ -12,6 +12,8 @@ Per run ``OUT/<protocol>/runs/<label>/seed-<seed>``:
 - ``.visits.csv`` (``metrics.state_visits``): per training episode, 1 for each visited state;
 - ``.trajectories.csv`` (``metrics.trajectories``): every observation of the training episodes
   of the listed iterations (MountainCar: position and velocity, Figure 3d);
+- ``.training.csv``: per iteration, the agent's mean loss and, for agents with Gaussian
+  weights, the mean sigma_theta of each layer and the largest (``Learner.diagnostics``);
 - ``.failed.txt``: why the run failed (an exception, or non-finite parameters), instead.
 
 Every file is written atomically when its run ends; a run whose CSV exists is skipped.
@@ -232,6 +234,7 @@ class RunRecorder:
         self.rows = {seed: [] for seed in job.seeds}
         self.visits = {seed: [] for seed in job.seeds}
         self.trajectories = {seed: [] for seed in job.seeds}
+        self.training_log = {seed: [] for seed in job.seeds}
         self.failed: dict[int, str] = {}
 
     def record(self, episode: Episode) -> None:
@@ -260,6 +263,10 @@ class RunRecorder:
         self.rows[seed].append(row)
         if episode.phase == "train":
             self._record_states(episode, row["iteration"])
+            if (episode.episode + 1) % per_iteration == 0 and hasattr(self.agent, "diagnostics"):
+                entry = self.agent.diagnostics(self.index[seed])
+                log = {"iteration": row["iteration"], "env_steps": episode.env_steps, **entry}
+                self.training_log[seed].append(log)
 
     def _record_states(self, episode: Episode, iteration: int) -> None:
         env, seed = self.envs[self.index[episode.seed]], episode.seed
@@ -288,6 +295,10 @@ class RunRecorder:
             header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
             path = folder / f"seed-{seed}.trajectories.csv"
             write_csv_atomic(path, header, self.trajectories[seed])
+        if self.training_log[seed]:
+            log = self.training_log[seed]
+            rows = [list(entry.values()) for entry in log]
+            write_csv_atomic(folder / f"seed-{seed}.training.csv", list(log[0]), rows)
         write_text_atomic(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
         write_results(folder / f"seed-{seed}.csv", self.rows[seed])
         (folder / f"seed-{seed}.failed.txt").unlink(missing_ok=True)

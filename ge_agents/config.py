@@ -11,6 +11,7 @@ from typing import Any
 
 NOISE_KINDS = ("independent", "factorized")
 RESAMPLE_KINDS = ("step", "episode")
+OPTIMIZERS = ("adam", "sgd")
 
 
 def softplus_inverse(sigma: float) -> float:
@@ -52,8 +53,18 @@ class LearnerConfig:
     resample: str = "step"
     """When acting draws theta ~ q: every ``step`` (Algorithm 2) or once per ``episode``."""
     entropy_scale: float | None = None
-    """Weight of H(q) in GE's loss; None means 1 / |B|, the replay size (the minibatch estimate
-    of eq. (7) divided by |B|)."""
+    """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
+    the replay size (the minibatch estimate of eq. (7) divided by |B|)."""
+    prior_scale: float | None = None
+    """GE's prior p(theta): None is the paper's flat prior, whose objective has no finite optimum
+    (the widths of weights the output ignores grow without bound); a float c is the Gaussian
+    prior N(0, c^2 / fan_in) per weight, and the loss uses KL(q || p) / |B| in place of
+    -H(q) / |B| (Blundell et al. 2015, Bayes by Backprop)."""
+    optimizer: str = "adam"
+    """``adam`` (first author's code), or ``sgd``: phi <- phi - alpha grad, as Algorithm 2 writes
+    it."""
+    scale_learning_rate: float | None = None
+    """Adam step size of the scale entries (rho) alone; None means ``learning_rate``."""
     target_noise: bool = True
     """GE: add the sigma * eps term to targets, x = r + gamma (Q_theta-(s', a') + sigma eps)."""
     num_heads: int = 10
@@ -110,6 +121,9 @@ _RANGES = {
     "noise": (lambda v: v in NOISE_KINDS, f"one of {NOISE_KINDS}"),
     "resample": (lambda v: v in RESAMPLE_KINDS, f"one of {RESAMPLE_KINDS}"),
     "entropy_scale": (lambda v: v is None or v >= 0, "None or >= 0"),
+    "prior_scale": (lambda v: v is None or v > 0, "None or > 0"),
+    "optimizer": (lambda v: v in OPTIMIZERS, f"one of {OPTIMIZERS}"),
+    "scale_learning_rate": (lambda v: v is None or v > 0, "None or > 0"),
     "num_heads": (lambda v: v >= 1, ">= 1"),
     "mask_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
 }

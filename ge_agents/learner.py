@@ -70,6 +70,13 @@ def _select_seeds(value: Any, index: int, num_seeds: int) -> Any:
     return value
 
 
+def make_optimizer(phi: torch.nn.Parameter, config: LearnerConfig) -> torch.optim.Optimizer:
+    """Adam (fused: one kernel over phi), or plain SGD as Algorithm 2 writes it."""
+    if config.optimizer == "sgd":
+        return torch.optim.SGD([phi], lr=config.learning_rate)
+    return torch.optim.Adam([phi], lr=config.learning_rate, fused=True)
+
+
 class Learner:
     """S independent agents of one algorithm, trained in lockstep as one batched network.
 
@@ -91,6 +98,7 @@ class Learner:
         self.obs_dim, self.num_actions = _check_spaces(observation_space, action_space)
         self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
         self.num_heads = config.num_heads if algorithm.ensemble else 1
+        self.returns = algorithm.returns(config)
         self.online = QNetwork(
             algorithm.layer(config),
             self.obs_dim,
@@ -99,17 +107,16 @@ class Learner:
             self.generators,
             config.rho,
             self.num_heads,
+            prior_scale=config.prior_scale if self.returns.regularized else None,
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._cache_target_params()
-        self.optimizer = torch.optim.Adam(
-            self.online.parameters(), lr=config.learning_rate, fused=True
-        )
-        self.returns = algorithm.returns(config)
+        self.optimizer = make_optimizer(self.online.phi, config)
         self.buffer = ReplayBuffer(
             self.num_seeds, config.buffer_size, self.obs_dim, self.num_heads
         )
         self.env_steps, self.updates = 0, 0
+        self._loss_sums, self._loss_counts = np.zeros(self.num_seeds), np.zeros(self.num_seeds)
         self.heads = np.zeros(self.num_seeds, dtype=np.int64)
         self._start_episodes(np.arange(self.num_seeds))
 
@@ -217,12 +224,28 @@ class Learner:
             loss = self.loss(batch)
             self.online.phi.grad = None  # zero_grad, without the optimizer's profiling hooks
             loss.sum().backward()
-            self.optimizer.step()
+            self._step()
             self.updates += 1
-            stats["loss"] = float(loss.detach().mean())
+            losses = loss.detach().double().numpy()
+            self._loss_sums += losses
+            self._loss_counts += 1
+            stats["loss"] = float(losses.mean())
         if self.env_steps % self.config.target_update_period == 0:
             self.sync_target()
         return stats
+
+    @torch.no_grad()
+    def _step(self) -> None:
+        """One optimizer step; the scale entries' step is scaled by scale_learning_rate / lr."""
+        lr, scale_lr = self.config.learning_rate, self.config.scale_learning_rate
+        if scale_lr is None or scale_lr == lr or not self.online.scale_sizes:
+            self.optimizer.step()
+            return
+        start = sum(self.online.loc_sizes)
+        scales = self.online.phi[:, start : start + sum(self.online.scale_sizes)]
+        before = scales.clone()
+        self.optimizer.step()
+        scales.sub_(before).mul_(scale_lr / lr).add_(before)
 
     def sync_target(self) -> None:
         """Hard copy phi- <- phi."""
@@ -233,6 +256,29 @@ class Learner:
     def _cache_target_params(self) -> None:
         """phi- changes only here, so its views and sigmas are computed once per sync."""
         self._target_params = self.target.params()
+
+    # ---- diagnostics --------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def diagnostics(self, seed_index: int = 0) -> dict[str, float]:
+        """One seed's training log entry, and a fresh start of its loss average.
+
+        ``loss``: the mean loss over the updates since the last call (NaN if none);
+        ``sigma_theta_<l>``: the mean weight std of layer l (for posteriors with scales), so
+        the widths of every GE run can be watched; ``sigma_theta_max``: the largest of them all.
+        """
+        i = seed_index
+        count = self._loss_counts[i]
+        entry = {"loss": self._loss_sums[i] / count if count else float("nan")}
+        self._loss_sums[i], self._loss_counts[i] = 0.0, 0
+        _, scales, all_scales, _ = self.online.params()
+        if all_scales.numel() == 0:
+            return entry
+        for layer, layer_scales in enumerate(scales):
+            values = torch.cat([v[i].flatten() for v in layer_scales.values()])
+            entry[f"sigma_theta_{layer}"] = float(values.mean())
+        entry["sigma_theta_max"] = float(all_scales[i].max())
+        return entry
 
     # ---- saving -------------------------------------------------------------------------------
 

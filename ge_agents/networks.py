@@ -5,7 +5,7 @@ notation, laid out as every layer's location entries, then every layer's scale e
 zero padding. The layers read views of it. This shape is what makes the network fast and exact:
 
 - the optimizer step is one fused kernel, the target copy one copy, and one ``softplus`` maps
-  all the rhos of a forward pass to sigmas, which the entropy H(q) reuses;
+  all the rhos of a forward pass to sigmas, which the entropy H(q) and the prior term reuse;
 - one ``split`` per pass (not a slice per entry) keeps the backward pass to a few concatenations;
 - seeds stay apart bit for bit: elementwise kernels run SIMD code on whole blocks and scalar code
   on a tensor's tail, which round differently (Adam's fused kernel, exp, log), so each row is
@@ -45,6 +45,7 @@ class QNetwork(nn.Module):
         generators: Sequence[torch.Generator],
         rho: float,
         num_heads: int = 1,
+        prior_scale: float | None = None,
     ):
         super().__init__()
         self.num_heads, self.num_actions, S = num_heads, num_actions, len(generators)
@@ -65,6 +66,23 @@ class QNetwork(nn.Module):
         used = sum(self.loc_sizes) + sum(self.scale_sizes)
         self.padding = -(-used // ROW_ALIGNMENT) * ROW_ALIGNMENT - used
         self.phi = nn.Parameter(torch.stack([self._initial_row(g) for g in generators]))
+        self.prior_precision = None if prior_scale is None else self._prior_precision(prior_scale)
+
+    def _prior_precision(self, prior_scale: float) -> torch.Tensor:
+        """1 / s^2 for each weight's prior N(0, s^2), s = prior_scale / sqrt(fan_in), shape (R,).
+
+        The scale of a weight's prior follows PyTorch's init, whose std is 1 / sqrt(3 fan_in):
+        with ``prior_scale`` = 1 a layer's prior output scale does not depend on its width.
+        """
+        if [shape for _, _, shape in self.locs] != [shape for _, _, shape in self.scales]:
+            raise ValueError("a Gaussian prior needs one scale per location (Gaussian layers)")
+        fan_ins = [self.layers[i].in_features for i, _, _ in self.scales]
+        return torch.cat(
+            [
+                torch.full((size,), fan_in / prior_scale**2)
+                for size, fan_in in zip(self.scale_sizes, fan_ins, strict=True)
+            ]
+        )
 
     def _initial_row(self, generator: torch.Generator) -> torch.Tensor:
         """One seed's initial phi, drawn entry by entry from its generator, zero-padded."""
@@ -74,8 +92,11 @@ class QNetwork(nn.Module):
         ]
         return torch.cat([*values, torch.zeros(self.padding)])
 
-    def params(self) -> tuple[list[Params], list[Params], torch.Tensor]:
-        """Views of phi: each layer's locations and (transformed) scales, and all scales (S, R)."""
+    def params(self) -> tuple[list[Params], list[Params], torch.Tensor, torch.Tensor]:
+        """Views of phi: per layer locations and (transformed) scales; all scales, all locations.
+
+        Returns ``(locs, scales, scale_block, loc_block)``; the blocks have shapes (S, R), (S, L).
+        """
         S = self.phi.shape[0]
         loc, raw_scale, _ = self.phi.split(
             [sum(self.loc_sizes), sum(self.scale_sizes), self.padding], dim=1
@@ -89,7 +110,7 @@ class QNetwork(nn.Module):
         ):
             for (i, name, shape), chunk in zip(entries, block.split(sizes, dim=1), strict=True):
                 views[i][name] = chunk.view(S, *shape)
-        return locs, scales, scale
+        return locs, scales, scale, loc
 
     def _draw(self, noise: Noise, batch: int, generators) -> list[torch.Tensor | None]:
         """Fresh normals for every layer of a ``SAMPLE`` pass, one draw per seed."""
@@ -106,7 +127,7 @@ class QNetwork(nn.Module):
 
     def q(self, params, obs: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
         """Action values (S, B, K, A) of ``obs`` under ``noise``, from given ``params()``."""
-        locs, scales, _ = params
+        locs, scales = params[:2]
         eps = self._draw(noise, obs.shape[1], generators)
         x = obs
         for i, layer in enumerate(self.layers):
@@ -120,9 +141,23 @@ class QNetwork(nn.Module):
         return self.q(self.params(), obs, noise, generators)
 
     def evaluate(self, obs, noise: Noise, generators) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return action values (S, B, K, A) and H(q_phi) per seed (S,), sharing one pass."""
+        """Return action values (S, B, K, A) and ``neg_kl`` per seed (S,), sharing one pass."""
         params = self.params()
-        return self.q(params, obs, noise, generators), self.entropy_of(params[2])
+        return self.q(params, obs, noise, generators), self.neg_kl(params)
+
+    def neg_kl(self, params) -> torch.Tensor:
+        """-KL(q_phi || p) per seed (S,), up to a constant: H(q) + E_q[log p(theta)].
+
+        With the flat prior (no ``prior_scale``) this is the entropy H(q) alone, as in eq. (7);
+        with the Gaussian prior, E_q[log N(theta; 0, s^2)] = -sum (mu^2 + sigma^2) / (2 s^2)
+        + const pulls every width towards its prior s, so the objective has a finite optimum.
+        """
+        _, _, scale, loc = params
+        entropy = self.entropy_of(scale)
+        if self.prior_precision is None:
+            return entropy
+        second_moment = loc.square() + scale.square()
+        return entropy - 0.5 * (second_moment * self.prior_precision).sum(dim=1)
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw a new held theta for the seeds whose index is in ``seeds``."""

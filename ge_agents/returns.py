@@ -30,24 +30,28 @@ def ge_loss(
     target: torch.Tensor,
     mask: torch.Tensor,
     sigma: float,
-    entropy: torch.Tensor,
+    neg_kl: torch.Tensor,
     entropy_scale: float,
 ) -> torch.Tensor:
-    """GE's loss, the minibatch estimate of eq. (7) divided by |B| (SPEC 3 "GE details").
+    """GE's loss, the minibatch estimate of eq. (7) divided by |B|.
 
-    ``mean_j (Q_theta_j(s_j, a_j) - x_j)^2 / (2 sigma^2) - entropy_scale * H(q_phi)``, with the
-    theta_j already drawn into ``q`` and ``entropy`` of shape (S,); ``entropy_scale`` is
-    1 / |B| by default (``LearnerConfig.entropy_scale`` overrides it).
+    ``mean_j (Q_theta_j(s_j, a_j) - x_j)^2 / (2 sigma^2) - entropy_scale * neg_kl``, with the
+    theta_j already drawn into ``q``. ``neg_kl`` (S,) is -KL(q_phi || p) up to a constant: the
+    entropy H(q_phi) under the paper's flat prior. ``entropy_scale`` is 1 / |B| by default
+    (``LearnerConfig.entropy_scale`` overrides it).
     """
-    return gaussian_nll_loss(q, target, mask, sigma) - entropy_scale * entropy
+    return gaussian_nll_loss(q, target, mask, sigma) - entropy_scale * neg_kl
 
 
 @dataclass(frozen=True)
 class PointReturn:
     """Z(s, a) = delta(Q(s, a)): the squared TD error, targets without noise."""
 
-    def loss(self, q, target, mask, entropy, entropy_scale) -> torch.Tensor:
-        """Squared TD error per seed; a point return ignores the entropy."""
+    regularized = False
+    """Whether the loss has the -KL(q || p) term (so the network computes it)."""
+
+    def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
+        """Squared TD error per seed; a point return ignores the KL term."""
         return squared_td_loss(q, target, mask)
 
     def target_noise(self, shape, generators) -> torch.Tensor | float:
@@ -61,10 +65,11 @@ class GaussianReturn:
 
     sigma: float
     noisy_targets: bool = True
+    regularized = True
 
-    def loss(self, q, target, mask, entropy, entropy_scale) -> torch.Tensor:
+    def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
         """GE's loss per seed."""
-        return ge_loss(q, target, mask, self.sigma, entropy, entropy_scale)
+        return ge_loss(q, target, mask, self.sigma, neg_kl, entropy_scale)
 
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """Return sigma * eps, eps ~ N(0, 1) per seed from its generator: a sample of Z(s', a')."""

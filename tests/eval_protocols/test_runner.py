@@ -51,12 +51,28 @@ def test_result_files_have_exactly_the_schema_columns_and_the_chain_metric(tiny,
     assert (tmp_path / "tiny-chain" / "protocol.yaml").exists()
 
 
+def test_the_training_log_has_a_row_per_iteration_with_the_loss_and_the_widths_of_ge(
+    tiny, tmp_path
+):
+    run(tiny, tmp_path)
+    for agent, columns in (("dqn", []), ("ge", ["sigma_theta_0", "sigma_theta_1"])):
+        path = tmp_path / "tiny-chain" / "runs" / agent / "seed-1.training.csv"
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert [int(r["iteration"]) for r in rows] == [0, 1]
+        assert [int(r["env_steps"]) for r in rows] == [3 * 14, 6 * 14]
+        assert set(columns) <= set(rows[0]) and ("sigma_theta_max" in rows[0]) == bool(columns)
+        for column in columns:  # Gaussian weights start at sigma_theta = 0.017
+            assert float(rows[0][column]) == pytest.approx(0.017, rel=0.05)
+        assert all(np.isfinite(float(r["loss"])) for r in rows)
+
+
 def test_same_protocol_twice_and_with_1_or_2_jobs_gives_byte_identical_csvs(tiny, tmp_path):
     run(tiny, tmp_path / "a", jobs=1)
     run(tiny, tmp_path / "b", jobs=1)
     run(tiny, tmp_path / "c", jobs=2)
     a, b, c = (csv_bytes(tmp_path / x) for x in "abc")
-    assert len(a) == 12  # 2 agents x 3 seeds, results and visits
+    assert len(a) == 18  # 2 agents x 3 seeds: results, visits and training logs
     assert a == b == c
 
 

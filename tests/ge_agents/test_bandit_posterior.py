@@ -35,7 +35,7 @@ def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior():
         if step == 2000:  # anneal, so minibatch noise does not blur the optimum
             agent.optimizer.param_groups[0]["lr"] = 1e-3
         agent.update()
-    locs, scales, _ = agent.online.params()
+    locs, scales = agent.online.params()[:2]
     means = locs[0]["bias_mu"].detach().flatten().numpy()
     stds = scales[0]["bias_sigma"].detach().flatten().numpy()
     for arm, pulls in enumerate(PULLS):

@@ -121,7 +121,7 @@ def test_ge_widens_the_weights_of_states_it_has_not_visited():
         obs = env.reset()[0] if terminated or truncated else next_obs
     unvisited = sorted(set(range(50)) - visited)
     assert len(unvisited) > 10  # still stuck near s1
-    _, scales, _ = agent.online.params()
+    scales = agent.online.params()[1]
     sigma = scales[0]["weight_sigma"][0].detach()  # (inputs, hidden): input i is on in states >= i
     assert sigma[unvisited].mean() > 2.5 * 0.017  # from 0.017 at the start
     assert sigma[unvisited].mean() > sigma[sorted(visited)].mean()
