@@ -158,7 +158,8 @@ def main() -> None:
                     f"{row['update']:6d} layer {k}: sigma mean {row['sigma_mean']:.3f} "
                     f"max {row['sigma_max']:.2f} | data grad mean {row['data_grad_mean']:+.1e} "
                     f"rms {row['data_grad_rms']:.1e} | "
-                    f"entropy grad {row['entropy_grad_mean']:+.1e} | rho step {row['rho_step_mean']:+.1e} | dead {row['dead_units']:.0%}",
+                    f"entropy grad {row['entropy_grad_mean']:+.1e} | "
+                    f"rho step {row['rho_step_mean']:+.1e} | dead {row['dead_units']:.0%}",
                     flush=True,
                 )
             sums = {k: np.zeros(len(slices)) for k in sums}
