@@ -1,13 +1,15 @@
 """``ge-eval``: list, run, plot and report the standard evaluation protocols.
 
     ge-eval list
-    ge-eval run PROTOCOL [--scale quick] [--out DIR] [--jobs K] [--executor local|ray]
-                [--address ADDR]
+    ge-eval run PROTOCOL [PROTOCOL ...] [--scale quick] [--out DIR] [--jobs K]
+                [--executor local|ray] [--address ADDR]
     ge-eval plot DIR/<protocol>
     ge-eval report DIR/<protocol>
 
 A bad protocol or argument exits with status 2 and one line naming the problem; a sweep in
-which some run failed exits with status 1 after finishing the others.
+which some run failed exits with status 1 after finishing the others. Several protocols in one
+``run`` (a whole figure) share one pool of workers, longest job first; each protocol's files are
+the same as when it runs alone.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 from eval_protocols import spec
 from eval_protocols.plots import plot_folder
 from eval_protocols.report import report
-from eval_protocols.runner import run_protocol
+from eval_protocols.runner import run_protocols
 
 
 class UsageError(Exception):
@@ -43,9 +45,14 @@ def build_parser() -> Parser:
     )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     commands.add_parser("list", help="the built-in protocols, one line each")
-    run = commands.add_parser("run", help="run a protocol (resumes an interrupted sweep)")
-    run.add_argument("protocol", help="a built-in protocol name or a protocol YAML file")
-    run.add_argument("--scale", default=None, help="a named scale of the protocol, e.g. quick")
+    run = commands.add_parser("run", help="run protocols (resumes an interrupted sweep)")
+    run.add_argument(
+        "protocols",
+        nargs="+",
+        metavar="PROTOCOL",
+        help="built-in protocol names or protocol YAML files, run on one pool",
+    )
+    run.add_argument("--scale", default=None, help="a named scale of each protocol, e.g. quick")
     run.add_argument(
         "--out", type=Path, default=Path("results"), help="results folder (default results)"
     )
@@ -83,6 +90,31 @@ def _protocol_of(folder: Path) -> spec.Protocol:
     return spec.load(str(path))
 
 
+def _run(args: argparse.Namespace) -> int:
+    """``ge-eval run``: every protocol is loaded and checked before any run starts."""
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    protocols = [spec.load(name, args.scale) for name in args.protocols]
+    results = run_protocols(
+        protocols,
+        args.out,
+        args.jobs,
+        args.executor,
+        args.address,
+        not args.no_progress,
+        args.record_wall_time,
+    )
+    failed = False
+    for name, statuses in results.items():
+        failures = {run: status for run, status in statuses.items() if status != "done"}
+        done = len(statuses) - len(failures)
+        print(f"{done} runs done, {len(failures)} failed, results in {args.out / name}")
+        for run, status in sorted(failures.items()):
+            print(f"failed: {run}: {status}")
+        failed |= bool(failures)
+    return 1 if failed else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ge-eval``; returns the exit status."""
     try:
@@ -92,25 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{name:28} {spec.load(name).description}")
             return 0
         if args.command == "run":
-            if args.jobs < 1:
-                raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
-            protocol = spec.load(args.protocol, args.scale)
-            results = run_protocol(
-                protocol,
-                args.out,
-                args.jobs,
-                args.executor,
-                args.address,
-                not args.no_progress,
-                args.record_wall_time,
-            )
-            failures = {run: status for run, status in results.items() if status != "done"}
-            folder = args.out / protocol.name
-            done = len(results) - len(failures)
-            print(f"{done} runs done, {len(failures)} failed, results in {folder}")
-            for run, status in sorted(failures.items()):
-                print(f"failed: {run}: {status}")
-            return 1 if failures else 0
+            return _run(args)
         protocol = _protocol_of(args.folder)
         if args.command == "plot":
             for path in plot_folder(args.folder, protocol):

@@ -17,17 +17,23 @@ Per run ``OUT/<protocol>/runs/<label>/seed-<seed>``:
 - ``.failed.txt``: why the run failed (an exception, or non-finite parameters), instead.
 
 Every file is written atomically when its run ends; a run whose CSV exists is skipped.
+
+Several protocols (a whole figure) run as one pool (``run_protocols``): their jobs are ordered
+longest expected job first (``schedule``, ``expected_cost``), so the workers finish together
+instead of idling at the end of each protocol. The order changes no file.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import importlib
 import json
+import math
 import multiprocessing
 import platform
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -45,6 +51,7 @@ from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
 from ge_agents import make_agent
 from ge_agents.training import Episode, result_row, train_lockstep
+from ge_envs.chain_mdp import episode_length
 
 MAX_LOCKSTEP = 8
 
@@ -129,6 +136,49 @@ def plan(protocol: Protocol, out: Path, record_wall_time: bool = False) -> list[
             if todo:
                 jobs.append(Job(protocol, run, todo, out, record_wall_time))
     return jobs
+
+
+# Relative cost of one lockstep env step (with its gradient step) per algorithm, dqn = 1:
+# measured with bench/agents.py's ``our_rate`` (5 seeds in lockstep, ChainMDP-v0 n=50, one torch
+# thread) on this project's 2-core machine, best of 2 rounds. They only order jobs; an outside
+# agent ("module:Class") counts 1.
+STEP_COST = {"dqn": 1.0, "bdqn": 1.1, "noisynet": 2.3, "ge": 2.5}
+
+
+def horizon(env_id: str, env_kwargs: dict[str, Any]) -> int:
+    """The most steps an episode of ``env_id`` can take: its time limit (1 if it has none).
+
+    ``max_episode_steps`` in ``env_kwargs`` wins; the chain's limit is n + 9, which its
+    registration cannot state since it depends on ``n``. An env without a time limit (the
+    bandit: one pull per episode) counts one step.
+    """
+    if "max_episode_steps" in env_kwargs:
+        return int(env_kwargs["max_episode_steps"])
+    module, _, name = env_id.rpartition(":")
+    if name == "ChainMDP-v0":
+        return episode_length(int(env_kwargs.get("n", 10)))
+    if module:
+        importlib.import_module(module)  # registers the namespaced ID, as gym.make would
+    gym.register_envs(ge_envs)
+    return gym.spec(name).max_episode_steps or 1
+
+
+def expected_cost(job: Job) -> float:
+    """The expected compute of ``job`` in arbitrary units, to order jobs (not to predict time).
+
+    Training steps per seed (episodes x horizon) times the algorithm's ``STEP_COST`` times
+    sqrt(seeds): a lockstep step batches the seeds' networks, so S seeds cost far less than S
+    single-seed steps (bench/agents.py: 5 seeds cost 1.5x to 2.1x one seed, 8 seeds 1.9x to 3x).
+    Eval episodes are left out: they are greedy forward passes, no gradient steps.
+    """
+    protocol = job.protocol
+    steps = protocol.budget.episodes * horizon(protocol.env_id, protocol.env_kwargs)
+    return steps * STEP_COST.get(job.run.algorithm, 1.0) * math.sqrt(len(job.seeds))
+
+
+def schedule(jobs: Iterable[Job]) -> list[Job]:
+    """``jobs`` longest expected first (so workers finish together); ties by name and seeds."""
+    return sorted(jobs, key=lambda j: (-expected_cost(j), j.protocol.name, j.run.label, j.seeds))
 
 
 def _versions() -> dict[str, str]:
@@ -371,18 +421,43 @@ def run_protocol(
     record_wall_time: bool = False,
 ) -> dict[str, str]:
     """Run every unfinished job of ``protocol``; return {"<label>/seed-<s>": status}."""
-    write_protocol(protocol, out)
-    todo = plan(protocol, out, record_wall_time)
-    total = sum(len(j.seeds) for j in todo)
-    bar = tqdm(total=total, desc=f"{protocol.name} runs", unit="run", disable=not progress)
-    episodes = tqdm(
-        total=total * protocol.budget.episodes, desc="episodes", unit="ep", disable=not progress
-    )
-    results: dict[str, str] = {}
+    results = run_protocols([protocol], out, jobs, executor, address, progress, record_wall_time)
+    return results[protocol.name]
+
+
+def run_protocols(
+    protocols: Sequence[Protocol],
+    out: Path,
+    jobs: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    record_wall_time: bool = False,
+) -> dict[str, dict[str, str]]:
+    """Run every unfinished job of several protocols on one pool, longest expected job first.
+
+    Each protocol writes its files exactly as it would alone. Nothing runs if two protocols share
+    a name or an ``out`` folder holds a different version of one (``ValueError``).
+
+    Returns:
+        {protocol name: {"<label>/seed-<s>": status}}, in the order of ``protocols``.
+    """
+    names = [p.name for p in protocols]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
+    for protocol in protocols:
+        write_protocol(protocol, out)
+    todo = schedule(j for p in protocols for j in plan(p, out, record_wall_time))
+    desc = f"{names[0]} runs" if len(names) == 1 else f"runs of {len(names)} protocols"
+    bar = tqdm(total=sum(len(j.seeds) for j in todo), desc=desc, unit="run", disable=not progress)
+    total_episodes = sum(len(j.seeds) * j.protocol.budget.episodes for j in todo)
+    episodes = tqdm(total=total_episodes, desc="episodes", unit="ep", disable=not progress)
+    results: dict[str, dict[str, str]] = {name: {} for name in names}
 
     def collect(job: Job, statuses: dict[int, str]) -> None:
         for seed, status in statuses.items():
-            results[f"{job.run.label}/seed-{seed}"] = status
+            results[job.protocol.name][f"{job.run.label}/seed-{seed}"] = status
         bar.update(len(statuses))
 
     if executor == "ray":
@@ -417,6 +492,7 @@ def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm)
         ) as pool,
     ):
         queue = manager.Queue()  # workers report finished episodes for the progress bar
+        # the pool starts jobs in submission order: the longest first, as ``schedule`` put them
         futures = {pool.submit(execute, job, queue): job for job in todo}
         while futures:
             done, _ = concurrent.futures.wait(futures, timeout=0.2, return_when="FIRST_COMPLETED")
@@ -445,7 +521,7 @@ def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
         _worker_init()
         return execute(job)
 
-    pending = {remote.remote(job): job for job in todo}
+    pending = {remote.remote(job): job for job in todo}  # Ray starts queued tasks in order
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         job = pending.pop(ready[0])

@@ -1,0 +1,121 @@
+"""GE's weight widths: the Gaussian prior bounds them, the paper's flat prior does not."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from ge_agents import LearnerConfig, make_agent
+
+OBS_SPACE = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+ACTION_SPACE = gym.spaces.Discrete(2)
+PAPER = {"prior_scale": None}  # the flat prior of eq. (7); Adam as the first author's code
+
+
+def zero_target_agent(config, seed=0, transitions=2_000):
+    """A GE agent whose replay holds N(0, 1) observations with reward 0 and terminated=True,
+    so every target is exactly 0: no exploration, no bootstrapping, only the objective."""
+    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, config, seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(transitions):
+        obs = rng.standard_normal(4).astype(np.float32)
+        agent.observe(obs, int(rng.integers(2)), 0.0, obs, True, False)
+    return agent
+
+
+def mean_width(agent):
+    with torch.no_grad():
+        return float(agent.online.params()[2].mean())
+
+
+@pytest.mark.slow
+def test_the_default_keeps_mean_sigma_theta_below_0_2_over_20000_updates_where_the_flat_prior_exceeds_1():
+    # Measured when this was written: the default 0.12, the flat prior 3.4 (its second hidden
+    # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step).
+    widths = {}
+    for name, config in (("default", None), ("paper", PAPER)):
+        agent = zero_target_agent(config)
+        for _ in range(20_000):
+            agent.update()
+        widths[name] = mean_width(agent)
+    assert widths["default"] < 0.2, widths
+    assert widths["paper"] > 1.0, widths
+
+
+def test_neg_kl_is_the_entropy_plus_the_expected_log_gaussian_prior_by_hand():
+    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, {"hidden_sizes": (3,), "prior_scale": 2.0})
+    params = agent.online.params()
+    locs, scales = params[:2]
+    expected = 0.0
+    for layer, fan_in in ((0, 4), (1, 3)):
+        prior_var = 2.0**2 / fan_in
+        for name in ("weight", "bias"):
+            mu, sigma = locs[layer][f"{name}_mu"].double(), scales[layer][f"{name}_sigma"].double()
+            entropy = (sigma.log() + 0.5 * math.log(2 * math.pi * math.e)).sum()
+            expected += float(entropy - ((mu.square() + sigma.square()) / (2 * prior_var)).sum())
+    assert float(agent.online.neg_kl(params)[0]) == pytest.approx(expected, rel=1e-5)
+
+
+def test_without_data_the_prior_term_is_stationary_where_sigma_equals_the_prior_std():
+    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, {"hidden_sizes": (3,), "prior_scale": 2.0})
+    fan_ins = torch.tensor(
+        [4.0] * 15 + [3.0] * 8
+    )  # layer 0: 4 x 3 + 3 entries; layer 1: 3 x 2 + 2
+    with torch.no_grad():
+        L = sum(agent.online.loc_sizes)
+        agent.online.phi[0, :L] = 0.0
+        agent.online.phi[0, L : L + 23] = torch.log(torch.expm1(2.0 / fan_ins.sqrt()))
+    agent.online.neg_kl(agent.online.params()).sum().backward()
+    assert agent.online.phi.grad[0, L : L + 23].abs().max() < 1e-5
+
+
+def test_the_flat_prior_is_the_paper_entropy_alone():
+    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, PAPER)
+    params = agent.online.params()
+    sigma = params[2].double()
+    entropy = (sigma.log() + 0.5 * math.log(2 * math.pi * math.e)).sum()
+    assert float(agent.online.neg_kl(params)[0]) == pytest.approx(float(entropy), rel=1e-6)
+
+
+def one_update(config):
+    agent = zero_target_agent({**config, "learning_starts": 1}, transitions=64)
+    before = agent.online.phi.detach().clone()
+    agent.update()
+    return agent, before, agent.online.phi.detach() - before
+
+
+def test_sgd_steps_phi_by_minus_the_learning_rate_times_the_gradient():
+    agent, _, step = one_update({"optimizer": "sgd", "learning_rate": 0.01})
+    # float32 phi near rho = -4 rounds a step to about 2e-7
+    torch.testing.assert_close(step, -0.01 * agent.online.phi.grad, rtol=1e-4, atol=5e-7)
+
+
+def test_scale_learning_rate_scales_only_the_step_of_the_rho_entries():
+    _, _, adam = one_update({})
+    _, _, slow_rho = one_update({"scale_learning_rate": 1e-4})
+    L = sum(zero_target_agent({}, transitions=0).online.loc_sizes)
+    torch.testing.assert_close(slow_rho[:, :L], adam[:, :L], rtol=0, atol=0)
+    torch.testing.assert_close(slow_rho[:, L:], 0.1 * adam[:, L:], rtol=1e-3, atol=5e-7)
+
+
+def test_the_prior_applies_to_ge_only_and_other_algorithms_ignore_it():
+    for algorithm in ("dqn", "noisynet", "bdqn"):
+        agent = make_agent(algorithm, OBS_SPACE, ACTION_SPACE, {"prior_scale": 1.0})
+        assert agent.online.prior_precision is None
+    assert make_agent("ge", OBS_SPACE, ACTION_SPACE).online.prior_precision is not None
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("prior_scale", 0.0, "None or > 0"),
+        ("optimizer", "rmsprop", "one of ('adam', 'sgd')"),
+        ("scale_learning_rate", -1.0, "None or > 0"),
+    ],
+)
+def test_bad_width_options_name_the_field_and_the_allowed_values(field, value, message):
+    with pytest.raises(ValueError, match=field) as error:
+        LearnerConfig(**{field: value})
+    assert message in str(error.value)
