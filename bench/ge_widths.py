@@ -36,6 +36,8 @@ CANDIDATES = {  # label -> (algorithm, config)
     "ge prior 1": ("ge", {"prior_scale": 1.0}),
     "ge prior 3": ("ge", {"prior_scale": 3.0}),
     "ge no entropy": ("ge", {"entropy_scale": 0.0}),
+    "ge paper, theta per episode": ("ge", {"resample": "episode"}),
+    "ge prior 1, theta per episode": ("ge", {"prior_scale": 1.0, "resample": "episode"}),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }
@@ -144,6 +146,7 @@ def main() -> None:
     parser.add_argument("--table", action="store_true", help="print the table of --out and stop")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--only", nargs="*", default=None, help="labels to run (default: all)")
+    parser.add_argument("--tasks", nargs="*", default=None, help="tasks to run (default: all)")
     args = parser.parse_args()
     if args.table:
         print(table(args.out))
@@ -153,7 +156,7 @@ def main() -> None:
         done = {
             (r["task"], r["label"]) for r in map(json.loads, args.out.read_text().split("\n")[:-1])
         }
-    tasks = list(SPARSE_TASKS) + [f"ChainMDP-v0 n={n}" for n in CHAINS]
+    tasks = args.tasks or list(SPARSE_TASKS) + [f"ChainMDP-v0 n={n}" for n in CHAINS]
     labels = args.only or list(CANDIDATES)
     todo = [
         (t, lab)

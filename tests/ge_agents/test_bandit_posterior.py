@@ -12,7 +12,11 @@ SIGMA, PULLS = 1.0, [50, 100, 200, 400]
 
 
 @pytest.mark.slow
-def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior():
+@pytest.mark.parametrize("prior_scale", [None, 0.3])
+def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior(prior_scale):
+    """The flat prior gives N(sample mean, sigma^2 / n); a Gaussian prior N(0, s^2) (s =
+    prior_scale, the bandit's observation has one entry) gives the conjugate Gaussian posterior
+    with precision n / sigma^2 + 1 / s^2."""
     env = gym.make("GaussianBandit-v0", k=len(PULLS), sigma=SIGMA)
     obs, _ = env.reset(seed=0)
     # hidden_sizes=() and the bandit's zero observation: Q(a) = b_a, one parameter per arm.
@@ -22,6 +26,7 @@ def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior():
         "learning_rate": 1e-2,
         "batch_size": 3000,
         "learning_starts": 0,
+        "prior_scale": prior_scale,
     }
     agent = make_agent("ge", env.observation_space, env.action_space, config, seed=0)
     rewards = {arm: [] for arm in range(len(PULLS))}
@@ -38,10 +43,13 @@ def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior():
     locs, scales = agent.online.params()[:2]
     means = locs[0]["bias_mu"].detach().flatten().numpy()
     stds = scales[0]["bias_sigma"].detach().flatten().numpy()
+    prior_precision = 0.0 if prior_scale is None else 1 / prior_scale**2
     for arm, pulls in enumerate(PULLS):
-        posterior_std = SIGMA / np.sqrt(pulls)
+        precision = pulls / SIGMA**2 + prior_precision
+        posterior_std = precision**-0.5
+        posterior_mean = np.sum(rewards[arm]) / SIGMA**2 / precision
         assert stds[arm] == pytest.approx(posterior_std, rel=0.05)
-        assert abs(means[arm] - np.mean(rewards[arm])) < 0.05 * posterior_std
+        assert abs(means[arm] - posterior_mean) < 0.05 * posterior_std
 
 
 def test_ge_on_the_bandit_is_thompson_sampling_with_lower_regret_than_uniform():
