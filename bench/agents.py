@@ -1,15 +1,20 @@
-"""Agent throughput against Stable-Baselines3's DQN, in one process; prints ratios.
+"""Agent throughput against Stable-Baselines3's DQN and against each step's floor, in one process.
 
     pip install -c constraints.txt -e '.[bench]'
-    python bench/agents.py [--steps N]
+    python bench/agents.py [--steps N] [--algorithms dqn ge] [--seeds 1 8] [--tasks CartPole-v1]
 
 Every agent uses the same 2 x 100 ReLU MLP, batch 64, one gradient step per env step, Adam at
 1e-3, target copy every 100 steps, and trains on ChainMDP-v0 (n=50) and CartPole-v1. Ours run
-with 1 seed and with 8 seeds in lockstep. Timing starts after ``learning_starts`` = 500 steps, so
+with 1, 8 and 16 seeds in lockstep. Timing starts after ``learning_starts`` = 500 steps, so
 every measured step includes a gradient step. One torch thread, denormals flushed.
 
-Goals (issue 3): ours >= 2x SB3 DQN with one seed; >= 10x SB3's env-steps/s per core with 8
-lockstep seeds; ``ge`` costs <= 1.5x our ``dqn``.
+The floor of a configuration is what one of its lockstep steps cannot avoid, timed here on its
+own shapes: its bare batched matrix products (online and target forward, dW and dx per layer;
+twice as many for Gaussian and factorized layers, whose noise path is a second product) plus its
+standard normals (one per-seed draw into a reused buffer). Efficiency = floor / step time.
+
+Goals: with 8 seeds, ``ge`` >= 5x SB3 DQN's env-steps/s at efficiency >= 0.6 and ``dqn`` >= 12x
+at efficiency >= 0.5; with one seed, ``dqn`` >= 2.5x SB3 and ``ge`` >= 1.2x.
 """
 
 from __future__ import annotations
@@ -25,7 +30,16 @@ from ge_agents import make_agent
 from ge_agents.training import train_lockstep
 
 WARMUP = 500
+BATCH = 64
 TASKS = {"ChainMDP-v0": {"n": 50}, "CartPole-v1": {}}
+ALGORITHMS = {
+    "dqn": ("dqn", {}),
+    "noisynet": ("noisynet", {}),
+    "noisynet-factorized": ("noisynet", {"noise": "factorized"}),
+    "ge": ("ge", {}),
+    "bdqn": ("bdqn", {}),
+}
+DEFAULT_ALGORITHMS = ["dqn", "noisynet", "ge", "bdqn"]
 
 
 def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
@@ -38,7 +52,7 @@ def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
         learning_rate=1e-3,
         buffer_size=100_000,
         learning_starts=WARMUP,
-        batch_size=64,
+        batch_size=BATCH,
         train_freq=1,
         gradient_steps=1,
         target_update_interval=100,
@@ -52,15 +66,20 @@ def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def our_rate(algorithm: str, env_id: str, kwargs: dict, seeds: int, steps: int) -> float:
-    """Env-steps/s (summed over seeds) of our ``algorithm`` with ``seeds`` in lockstep."""
+def make_our_agent(name: str, env_id: str, kwargs: dict, seeds: int):
+    """Our agent ``name`` (a key of ``ALGORITHMS``) and one env per seed."""
+    algorithm, config = ALGORITHMS[name]
     envs = [gym.make(env_id, **kwargs) for _ in range(seeds)]
-    config = {"learning_starts": WARMUP, "buffer_size": 100_000}
-    space = envs[0]
+    config = {**config, "learning_starts": WARMUP, "buffer_size": 100_000, "batch_size": BATCH}
     agent = make_agent(
-        algorithm, space.observation_space, space.action_space, config, seed=list(range(seeds))
+        algorithm, envs[0].observation_space, envs[0].action_space, config, list(range(seeds))
     )
-    marks = {}
+    return agent, envs
+
+
+def our_rate(agent, envs, steps: int) -> float:
+    """Env-steps/s (summed over seeds) of ``agent`` training on ``envs`` in lockstep."""
+    seeds, marks = len(envs), {}
 
     def stop() -> bool:
         if agent.env_steps == WARMUP + 100:
@@ -73,30 +92,87 @@ def our_rate(algorithm: str, env_id: str, kwargs: dict, seeds: int, steps: int) 
     return (agent.env_steps - WARMUP - 100) * seeds / (time.perf_counter() - marks["start"])
 
 
+def best_time(fn, calls: int = 50, rounds: int = 5) -> float:
+    """Best over ``rounds`` of the mean seconds per call of ``fn``, after a warm-up."""
+    for _ in range(5):
+        fn()
+    best = float("inf")
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - start) / calls)
+    return best
+
+
+def layer_products(seeds: int, n_in: int, n_out: int, first: bool) -> float:
+    """Seconds of one layer's products in a step: online and target forward, dW, dx."""
+    x, w = torch.randn(seeds, BATCH, n_in), torch.randn(seeds, n_in, n_out)
+    g = torch.randn(seeds, BATCH, n_out)
+    total = 2 * best_time(lambda: torch.bmm(x, w))
+    total += best_time(lambda: torch.bmm(x.transpose(1, 2), g))
+    if not first:  # no dx for the observations
+        total += best_time(lambda: torch.bmm(g, w.transpose(1, 2)))
+    return total
+
+
+def product_floor(agent) -> float:
+    """Seconds of one step's bare batched products on the agent's layer shapes."""
+    return sum(
+        layer_products(agent.num_seeds, layer.in_features, layer.out_features, i == 0)
+        * (2 if layer.scale_shapes() else 1)  # a noisy layer's second product path
+        for i, layer in enumerate(agent.online.layers)
+    )
+
+
+def normal_floor(agent) -> float:
+    """Seconds of one step's standard normals: the gradient step's and acting's, per seed."""
+    per_seed = agent.online.noise_size(BATCH) + agent.target.noise_size(BATCH)
+    per_seed += BATCH * agent.num_heads if agent.returns.noise_scale else 0
+    if agent.config.resample == "step":
+        per_seed += agent.online.noise_size(1)
+    if per_seed == 0:
+        return 0.0
+    buffer = torch.empty(agent.num_seeds, per_seed)
+    generators = [torch.Generator().manual_seed(s) for s in range(agent.num_seeds)]
+
+    def draw() -> None:
+        for row, generator in zip(buffer, generators, strict=True):
+            row.normal_(generator=generator)
+
+    return best_time(draw)
+
+
 def main() -> None:
-    """Measure every agent on every task and print the rates and ratios."""
+    """Measure every agent on every task and print rates, ratios to SB3 and efficiencies."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="measured env steps per run")
-    steps = parser.parse_args().steps
+    parser.add_argument("--algorithms", nargs="+", default=DEFAULT_ALGORITHMS)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 8, 16])
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
+    args = parser.parse_args()
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
-    for env_id, kwargs in TASKS.items():
-        sb3 = sb3_dqn_rate(env_id, kwargs, steps)
-        ours = {
-            (algorithm, seeds): our_rate(algorithm, env_id, kwargs, seeds, steps)
-            for algorithm in ("dqn", "ge")
-            for seeds in (1, 8)
-        }
+    for env_id in args.tasks:
+        kwargs = TASKS.get(env_id, {})
+        sb3 = sb3_dqn_rate(env_id, kwargs, args.steps)
         print(f"\n{env_id} {kwargs or ''}: SB3 DQN {sb3:,.0f} env-steps/s")
-        for (algorithm, seeds), rate in ours.items():
-            print(
-                f"  ours {algorithm:4} x{seeds}: {rate:8,.0f} env-steps/s = {rate / sb3:5.2f}x SB3"
-            )
-        for seeds in (1, 8):
-            cost = ours["dqn", seeds] / ours["ge", seeds]
-            print(f"  ge costs {cost:.2f}x our dqn with {seeds} seed(s) (goal <= 1.5)")
-        print("  goals: dqn x1 >= 2x SB3; x8 >= 10x SB3 (one core)")
+        print("  ours                    env-steps/s  x SB3   step ms  floor ms  efficiency")
+        for name in args.algorithms:
+            for seeds in args.seeds:
+                agent, envs = make_our_agent(name, env_id, kwargs, seeds)
+                rate = our_rate(agent, envs, max(args.steps, 100 * seeds))
+                floor = product_floor(agent) + normal_floor(agent)
+                step = seeds / rate
+                print(
+                    f"  {name:19} x{seeds:<3} {rate:10,.0f}  {rate / sb3:6.2f}  "
+                    f"{step * 1e3:7.3f}  {floor * 1e3:8.3f}  {floor / step:10.2f}"
+                )
+    print(
+        "\ngoals: 8 seeds: ge >= 5x SB3 at efficiency >= 0.6, dqn >= 12x at >= 0.5; "
+        "1 seed: dqn >= 2.5x, ge >= 1.2x"
+    )
 
 
 if __name__ == "__main__":

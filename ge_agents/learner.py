@@ -15,8 +15,14 @@ Deviations from the paper, each with its reason:
    gradient step (Algorithm 2, lines 13-14); before ``learning_starts`` no gradient step is taken.
 2. Bootstrapped DQN acts greedily on the mean of its heads when ``explore=False``; the paper
    does not say how to evaluate an ensemble, and the mean is deterministic.
-3. GE's entropy is divided by the replay size |B| (SPEC 3): eq. (7) sums the NLL over B and
+3. GE's entropy is divided by the replay size |B|: eq. (7) sums the NLL over B and
    the minibatch estimate of it is a mean, so both terms are scaled alike.
+
+The gradient step does not use autograd: the loss's gradient is derived by hand, layer by layer
+(``QNetwork.sample_backward``), which spares autograd's bookkeeping; ``loss`` keeps the
+plain autograd version of the same loss as the reference the tests compare it with. All the
+normals of one step (online theta_j, target theta-_j, the sigma eps of the targets) are drawn in
+one call per seed, into a buffer reused from step to step.
 """
 
 from __future__ import annotations
@@ -24,15 +30,16 @@ from __future__ import annotations
 import copy
 import dataclasses
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
+from torch.autograd.graph import increment_version
 
 from ge_agents.buffers import ReplayBuffer
 from ge_agents.config import LearnerConfig
-from ge_agents.networks import QNetwork
+from ge_agents.networks import ROW_ALIGNMENT, QNetwork
 from ge_agents.posteriors import Noise
 
 if TYPE_CHECKING:
@@ -68,6 +75,17 @@ def _select_seeds(value: Any, index: int, num_seeds: int) -> Any:
     if isinstance(value, torch.Tensor) and value.ndim > 0 and value.shape[0] == num_seeds:
         return value[index : index + 1].clone()
     return value
+
+
+class StepNoise(NamedTuple):
+    """The standard normals of one gradient step."""
+
+    online: list[torch.Tensor | None]
+    """Per layer of the online network, for theta_j ~ q_phi."""
+    target: list[torch.Tensor | None]
+    """Per layer of the target network, for theta-_j ~ q_phi-."""
+    returns: torch.Tensor | None
+    """(S, B, K), for the targets' sigma eps (None for a return model without target noise)."""
 
 
 def make_optimizer(phi: torch.nn.Parameter, config: LearnerConfig) -> torch.optim.Optimizer:
@@ -110,7 +128,7 @@ class Learner:
             prior_scale=config.prior_scale if self.returns.regularized else None,
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
-        self._cache_target_params()
+        self._noise_buffer = self._gradient = None
         self.optimizer = make_optimizer(self.online.phi, config)
         self.buffer = ReplayBuffer(
             self.num_seeds, config.buffer_size, self.obs_dim, self.num_heads
@@ -137,7 +155,8 @@ class Learner:
         from the mean of q (and the mean of the heads). Draws noise only when exploring.
         """
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
-        q = self.online(obs, self._acting_noise(explore), self.generators)[:, 0]  # (S, K, A)
+        params = self.online.cached_params()
+        q = self.online.q(params, obs, self._acting_noise(explore), self.generators)[:, 0]
         if explore:
             q = q[torch.arange(self.num_seeds), torch.from_numpy(self.heads)]
         else:
@@ -190,26 +209,96 @@ class Learner:
         if done.any():
             self._start_episodes(np.flatnonzero(done))
 
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    def _entropy_scale(self) -> float:
+        """The weight of -KL(q || p) in GE's loss: ``entropy_scale``, or 1 / |B| by default."""
+        scale = self.config.entropy_scale
+        return 1.0 / len(self.buffer) if scale is None else scale
+
+    def _step_noise(self, batch_size: int) -> StepNoise:
+        """Draw the normals of one gradient step, one call per seed into a reused buffer."""
+        S, heads = self.num_seeds, self.num_heads
+        sizes = [
+            self.online.noise_size(batch_size),
+            self.target.noise_size(batch_size),
+            batch_size * heads if self.returns.noise_scale else 0,
+        ]
+        total = sum(sizes)
+        if total == 0:
+            return StepNoise(
+                [None] * len(self.online.layers), [None] * len(self.target.layers), None
+            )
+        row = -(-total // ROW_ALIGNMENT) * ROW_ALIGNMENT  # every seed's draw at the same alignment
+        buffer = self._noise_buffer
+        if buffer is None or buffer.shape[1] != row or buffer.dtype != self.online.phi.dtype:
+            buffer = self._noise_buffer = self.online.phi.new_empty(S, row)
+        for values, generator in zip(buffer, self.generators, strict=True):
+            values[:total].normal_(generator=generator)
+        online, target, returns, _ = buffer.split([*sizes, row - total], dim=1)
+        return StepNoise(
+            self.online.split_noise(online, batch_size),
+            self.target.split_noise(target, batch_size),
+            returns.view(S, batch_size, heads) if sizes[2] else None,
+        )
+
+    @torch.no_grad()
+    def _td_target(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
+        """x_j = r_j + gamma (1 - terminated_j) (Q_theta-_j(s'_j, a') + noise), shape (S, B, K).
+
+        theta-_j ~ q_phi- for each element, a' greedy w.r.t. Q_theta-_j(s'_j, .).
+        """
+        params = self.target.cached_params()
+        next_q = self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
+        next_q = next_q.amax(dim=-1)
+        if noise.returns is not None:
+            next_q.add_(noise.returns, alpha=self.returns.noise_scale)
+        bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
+        return torch.addcmul(batch["reward"][..., None], bootstrap, next_q)
+
+    def _action_index(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The taken actions as a gather index into action values (S, B, K, 1)."""
+        return batch["action"][:, :, None, None].expand(-1, -1, self.num_heads, 1)
+
+    def loss(self, batch: dict[str, torch.Tensor], noise: StepNoise | None = None) -> torch.Tensor:
         """The algorithm's loss per seed, shape (S,), on a minibatch of shape (S, B, ...).
 
-        theta_j ~ q_phi for each element (local reparameterization), theta-_j ~ q_phi- for its
-        target, a' greedy w.r.t. Q_theta-_j(s'_j, .), and
-        x_j = r_j + gamma (1 - terminated_j) (Q_theta-_j(s'_j, a') + noise).
+        Plain autograd: the reference for the hand-derived gradient of the training step, on
+        the same ``noise`` (drawn if not given). theta_j ~ q_phi for each element (local
+        reparameterization), and the targets of ``_td_target``.
         """
-        q_all, entropy = self.online.evaluate(batch["obs"], Noise.SAMPLE, self.generators)
-        index = batch["action"][:, :, None, None].expand(-1, -1, self.num_heads, 1)
-        q = q_all.gather(-1, index).squeeze(-1)  # (S, B, K)
-        with torch.no_grad():
-            next_obs = batch["next_obs"]
-            next_q = self.target.q(self._target_params, next_obs, Noise.SAMPLE, self.generators)
-            next_q = next_q.amax(dim=-1)
-            noise = self.returns.target_noise(tuple(next_q.shape[1:]), self.generators)
-            bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
-            target = batch["reward"][..., None] + bootstrap * (next_q + noise)
-        scale = self.config.entropy_scale
-        scale = 1.0 / len(self.buffer) if scale is None else scale
-        return self.returns.loss(q, target, batch["mask"], entropy, scale)
+        if noise is None:
+            noise = self._step_noise(batch["obs"].shape[1])
+        params = self.online.params()
+        q_all = self.online.q(params, batch["obs"], Noise.SAMPLE, None, noise.online)
+        q = q_all.gather(-1, self._action_index(batch)).squeeze(-1)  # (S, B, K)
+        target = self._td_target(batch, noise)
+        neg_kl = self.online.neg_kl(params)
+        return self.returns.loss(q, target, batch["mask"], neg_kl, self._entropy_scale())
+
+    @torch.no_grad()
+    def loss_and_gradient(
+        self, batch: dict[str, torch.Tensor], noise: StepNoise
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``loss`` per seed (S,) and the gradient of its sum in phi (S, P), derived by hand.
+
+        The same loss as ``loss`` on the same ``noise``, computed without autograd; the gradient
+        is a buffer that the next call overwrites.
+        """
+        q_all, tape = self.online.sample_forward(batch["obs"], noise.online)
+        index = self._action_index(batch)
+        q = q_all.gather(-1, index).squeeze(-1)
+        target, mask, scale = self._td_target(batch, noise), batch["mask"], self._entropy_scale()
+        neg_kl = (
+            self.online.neg_kl(self.online.cached_params()) if self.returns.regularized else None
+        )
+        loss = self.returns.loss(q, target, mask, neg_kl, scale)
+        dq, d_neg_kl = self.returns.loss_gradient(q, target, mask, scale)
+        dq_all = torch.zeros_like(q_all).scatter_(-1, index, dq.unsqueeze(-1))
+        phi = self.online.phi
+        if self._gradient is None or self._gradient[0].dtype != phi.dtype:
+            gradient = torch.zeros_like(phi)
+            self._gradient = gradient, self.online.split(gradient)
+        self.online.sample_backward(tape, dq_all, d_neg_kl, self._gradient[1])
+        return loss, self._gradient[0]
 
     def update(self) -> dict[str, float]:
         """Take one gradient step (once ``learning_starts`` transitions are stored).
@@ -221,12 +310,11 @@ class Learner:
         if len(self.buffer) >= max(self.config.learning_starts, 1):
             sample = self.buffer.sample(self.config.batch_size, self.rngs)
             batch = {k: torch.from_numpy(v) for k, v in sample.items()}
-            loss = self.loss(batch)
-            self.online.phi.grad = None  # zero_grad, without the optimizer's profiling hooks
-            loss.sum().backward()
+            noise = self._step_noise(self.config.batch_size)
+            loss, self.online.phi.grad = self.loss_and_gradient(batch, noise)
             self._step()
             self.updates += 1
-            losses = loss.detach().double().numpy()
+            losses = loss.double().numpy()
             self._loss_sums += losses
             self._loss_counts += 1
             stats["loss"] = float(losses.mean())
@@ -236,26 +324,25 @@ class Learner:
 
     @torch.no_grad()
     def _step(self) -> None:
-        """One optimizer step; the scale entries' step is scaled by scale_learning_rate / lr."""
+        """One optimizer step; the scale entries' step is scaled by scale_learning_rate / lr.
+
+        Fused Adam writes phi without bumping its version counter, which keys the network's
+        cached sigmas (``QNetwork.cached_params``), so the step bumps it.
+        """
         lr, scale_lr = self.config.learning_rate, self.config.scale_learning_rate
         if scale_lr is None or scale_lr == lr or not self.online.scale_sizes:
             self.optimizer.step()
-            return
-        start = sum(self.online.loc_sizes)
-        scales = self.online.phi[:, start : start + sum(self.online.scale_sizes)]
-        before = scales.clone()
-        self.optimizer.step()
-        scales.sub_(before).mul_(scale_lr / lr).add_(before)
+        else:
+            start = sum(self.online.loc_sizes)
+            scales = self.online.phi[:, start : start + sum(self.online.scale_sizes)]
+            before = scales.clone()
+            self.optimizer.step()
+            scales.sub_(before).mul_(scale_lr / lr).add_(before)
+        increment_version(self.online.phi)
 
     def sync_target(self) -> None:
         """Hard copy phi- <- phi."""
         self.target.load_state_dict(self.online.state_dict())
-        self._cache_target_params()
-
-    @torch.no_grad()
-    def _cache_target_params(self) -> None:
-        """phi- changes only here, so its views and sigmas are computed once per sync."""
-        self._target_params = self.target.params()
 
     # ---- diagnostics --------------------------------------------------------------------------
 
@@ -271,7 +358,7 @@ class Learner:
         count = self._loss_counts[i]
         entry = {"loss": self._loss_sums[i] / count if count else float("nan")}
         self._loss_sums[i], self._loss_counts[i] = 0.0, 0
-        _, scales, all_scales, _ = self.online.params()
+        _, scales, all_scales, _ = self.online.cached_params()
         if all_scales.numel() == 0:
             return entry
         for layer, layer_scales in enumerate(scales):
@@ -333,7 +420,6 @@ class Learner:
             raise ValueError(f"{path} was saved with config {state['config']}")
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
-        self._cache_target_params()
         self.optimizer.load_state_dict(state["optimizer"])
         self.env_steps, self.updates = state["counters"]
         self.heads = state["heads"].numpy().copy()

@@ -13,12 +13,20 @@ zero padding. The layers read views of it. This shape is what makes the network 
   positions whatever its place in the batch (with one torch thread, as the package runs).
 
 The fresh normals of a ``SAMPLE`` pass are drawn for all layers in one call per seed.
+
+Training runs without autograd: ``sample_forward`` keeps each layer's saved tensors, and
+``sample_backward`` chains the layers' hand-derived gradients (``ge_agents.posteriors``), the
+ReLUs', the scale transform's and the KL term's into a preallocated gradient of phi. The sigmas
+of a phi are computed once (``cached_params``) and reused by acting and the gradient step until
+phi changes.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -26,6 +34,26 @@ from torch import nn
 from ge_agents.posteriors import Noise, Params, per_seed_normal
 
 ROW_ALIGNMENT = 64
+
+
+class SplitPhi(NamedTuple):
+    """Views of a tensor laid out like phi: per layer location and scale entries, and blocks."""
+
+    locs: list[Params]
+    scales: list[Params]
+    loc_block: torch.Tensor
+    scale_block: torch.Tensor
+
+
+@dataclass
+class _ParamsCache:
+    """What ``QNetwork.cached_params`` keeps: views of phi and of its derived buffers."""
+
+    raw: SplitPhi
+    sigma: SplitPhi
+    variance: SplitPhi | None
+    params: tuple
+    version: int = -1
 
 
 class QNetwork(nn.Module):
@@ -50,7 +78,9 @@ class QNetwork(nn.Module):
         super().__init__()
         self.num_heads, self.num_actions, S = num_heads, num_actions, len(generators)
         self.scale_transform = layer.scale_transform
-        self.entropy_of = layer.entropy
+        self.scale_transform_derivative = layer.scale_transform_derivative
+        self.reads_variance = layer.reads_variance
+        self.entropy_of, self.entropy_gradient_of = layer.entropy, layer.entropy_gradient
         sizes = [obs_dim, *hidden_sizes, num_heads * num_actions]
         self.layers = nn.ModuleList(
             layer(n_in, n_out, S, rho) for n_in, n_out in zip(sizes, sizes[1:], strict=False)
@@ -67,6 +97,7 @@ class QNetwork(nn.Module):
         self.padding = -(-used // ROW_ALIGNMENT) * ROW_ALIGNMENT - used
         self.phi = nn.Parameter(torch.stack([self._initial_row(g) for g in generators]))
         self.prior_precision = None if prior_scale is None else self._prior_precision(prior_scale)
+        self._cache: _ParamsCache | None = None
 
     def _prior_precision(self, prior_scale: float) -> torch.Tensor:
         """1 / s^2 for each weight's prior N(0, s^2), s = prior_scale / sqrt(fan_in), shape (R,).
@@ -92,16 +123,13 @@ class QNetwork(nn.Module):
         ]
         return torch.cat([*values, torch.zeros(self.padding)])
 
-    def params(self) -> tuple[list[Params], list[Params], torch.Tensor, torch.Tensor]:
-        """Views of phi: per layer locations and (transformed) scales; all scales, all locations.
-
-        Returns ``(locs, scales, scale_block, loc_block)``; the blocks have shapes (S, R), (S, L).
-        """
-        S = self.phi.shape[0]
-        loc, raw_scale, _ = self.phi.split(
+    def split(self, flat: torch.Tensor, scale_map=None) -> SplitPhi:
+        """Views of a tensor laid out like phi (S, P), its scale block mapped by ``scale_map``."""
+        S = flat.shape[0]
+        loc, scale, _ = flat.split(
             [sum(self.loc_sizes), sum(self.scale_sizes), self.padding], dim=1
         )
-        scale = raw_scale if self.scale_transform is None else self.scale_transform(raw_scale)
+        scale = scale if scale_map is None else scale_map(scale)
         locs: list[Params] = [{} for _ in self.layers]
         scales: list[Params] = [{} for _ in self.layers]
         for views, entries, block, sizes in (
@@ -110,29 +138,86 @@ class QNetwork(nn.Module):
         ):
             for (i, name, shape), chunk in zip(entries, block.split(sizes, dim=1), strict=True):
                 views[i][name] = chunk.view(S, *shape)
-        return locs, scales, scale, loc
+        return SplitPhi(locs, scales, loc, scale)
 
-    def _draw(self, noise: Noise, batch: int, generators) -> list[torch.Tensor | None]:
-        """Fresh normals for every layer of a ``SAMPLE`` pass, one draw per seed."""
+    def params(self) -> tuple[list[Params], list[Params], torch.Tensor, torch.Tensor]:
+        """Views of phi: per layer locations and (transformed) scales; all scales, all locations.
+
+        Returns ``(locs, scales, scale_block, loc_block)``; the blocks have shapes (S, R), (S, L).
+        """
+        views = self.split(self.phi, self.scale_transform)
+        return views.locs, views.scales, views.scale_block, views.loc_block
+
+    @torch.no_grad()
+    def cached_params(self) -> tuple:
+        """``params()`` without autograd, from buffers refreshed only when phi has changed.
+
+        The views are made once; the sigmas, and the variances sigma^2 of layers that read
+        them (``reads_variance``), are recomputed in place when phi's version counter moves
+        (an optimizer step, ``load_state_dict``, an in-place edit of a view all bump it).
+        """
+        cache, phi = self._cache, self.phi
+        if cache is None or cache.raw.loc_block.data_ptr() != phi.data_ptr():
+            cache = self._cache = self._new_cache()
+        if cache.version != phi._version:
+            if self.scale_transform is not None:
+                self.scale_transform(cache.raw.scale_block, out=cache.sigma.scale_block)
+            if cache.variance is not None:
+                torch.square(cache.sigma.scale_block, out=cache.variance.scale_block)
+            cache.version = phi._version
+        return cache.params
+
+    def _new_cache(self) -> _ParamsCache:
+        """Views of phi and of phi-shaped buffers for its sigmas and variances (same strides)."""
+        raw = self.split(self.phi)
+        if self.scale_transform is None:
+            return _ParamsCache(
+                raw, raw, None, (raw.locs, raw.scales, raw.scale_block, raw.loc_block)
+            )
+        sigma = self.split(torch.empty_like(self.phi))
+        variance = self.split(torch.empty_like(self.phi)) if self.reads_variance else None
+        scales = [dict(layer) for layer in sigma.scales]
+        for layer, variances in zip(scales, variance.scales if variance else [], strict=False):
+            layer.update({name.replace("sigma", "variance"): v for name, v in variances.items()})
+        return _ParamsCache(
+            raw, sigma, variance, (raw.locs, scales, sigma.scale_block, raw.loc_block)
+        )
+
+    def noise_size(self, batch: int) -> int:
+        """Per-seed count of the normals a ``SAMPLE`` pass over ``batch`` inputs needs."""
+        return sum(math.prod(layer.noise_shape(batch)) for layer in self.layers)
+
+    def split_noise(self, flat: torch.Tensor, batch: int) -> list[torch.Tensor | None]:
+        """Per-layer views of standard normals ``flat`` (S, ``noise_size(batch)``)."""
         shapes = [layer.noise_shape(batch) for layer in self.layers]
         sizes = [math.prod(shape) for shape in shapes]
-        if noise is not Noise.SAMPLE or sum(sizes) == 0:
+        if sum(sizes) == 0:
             return [None] * len(self.layers)
-        flat = per_seed_normal(generators, (sum(sizes),))
         S = flat.shape[0]
         return [
             chunk.view(S, *shape)
             for chunk, shape in zip(flat.split(sizes, dim=1), shapes, strict=True)
         ]
 
-    def q(self, params, obs: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
-        """Action values (S, B, K, A) of ``obs`` under ``noise``, from given ``params()``."""
+    def _draw(self, noise: Noise, batch: int, generators) -> list[torch.Tensor | None]:
+        """Fresh normals for every layer of a ``SAMPLE`` pass, one draw per seed."""
+        size = self.noise_size(batch)
+        if noise is not Noise.SAMPLE or size == 0:
+            return [None] * len(self.layers)
+        return self.split_noise(per_seed_normal(generators, (size,)), batch)
+
+    def q(self, params, obs: torch.Tensor, noise: Noise, generators, eps=None) -> torch.Tensor:
+        """Action values (S, B, K, A) of ``obs`` under ``noise``, from given ``params()``.
+
+        A ``SAMPLE`` pass uses the per-layer normals ``eps`` if given, else draws them.
+        """
         locs, scales = params[:2]
-        eps = self._draw(noise, obs.shape[1], generators)
-        x = obs
+        if eps is None:
+            eps = self._draw(noise, obs.shape[1], generators)
+        x, last = obs, len(self.layers) - 1
         for i, layer in enumerate(self.layers):
-            x = layer(locs[i], scales[i], x, noise, eps[i])
-            if i < len(self.layers) - 1:
+            x = layer.forward(locs[i], scales[i], x, noise, eps[i])  # no module hooks here
+            if i < last:
                 x = torch.relu(x)
         return x.unflatten(-1, (self.num_heads, self.num_actions))
 
@@ -152,12 +237,61 @@ class QNetwork(nn.Module):
         with the Gaussian prior, E_q[log N(theta; 0, s^2)] = -sum (mu^2 + sigma^2) / (2 s^2)
         + const pulls every width towards its prior s, so the objective has a finite optimum.
         """
-        _, _, scale, loc = params
+        scale, loc = params[2], params[3]
         entropy = self.entropy_of(scale)
         if self.prior_precision is None:
             return entropy
         second_moment = loc.square() + scale.square()
         return entropy - 0.5 * (second_moment * self.prior_precision).sum(dim=1)
+
+    def add_neg_kl_gradient(self, params, weight: float, grad: SplitPhi) -> None:
+        """Add ``weight`` times d neg_kl / d(mu, sigma) to the location and scale blocks of grad.
+
+        dH/d sigma = 1 / sigma (Gaussian layers); the prior adds -mu / s^2 and -sigma / s^2.
+        """
+        scale, loc = params[2], params[3]
+        grad.scale_block.add_(self.entropy_gradient_of(scale), alpha=weight)
+        if self.prior_precision is not None:
+            grad.loc_block.addcmul_(loc, self.prior_precision, value=-weight)
+            grad.scale_block.addcmul_(scale, self.prior_precision, value=-weight)
+
+    # ---- the hand-derived gradient step ---------------------------------------------------------
+
+    def sample_forward(self, obs: torch.Tensor, eps) -> tuple[torch.Tensor, list]:
+        """A ``SAMPLE`` pass with the normals ``eps``: (action values (S, B, K, A), tape).
+
+        It reads ``cached_params()``; the tape holds what ``sample_backward`` needs: each
+        layer's saved tensors and output.
+        """
+        locs, scales = self.cached_params()[:2]
+        x, tape, last = obs, [], len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            out, saved = layer.sample_forward(locs[i], scales[i], x, eps[i])
+            x = torch.relu(out) if i < last else out
+            tape.append((saved, x))
+        return x.unflatten(-1, (self.num_heads, self.num_actions)), tape
+
+    def sample_backward(self, tape: list, dq: torch.Tensor, d_neg_kl: float, grad: SplitPhi):
+        """Write into ``grad`` the gradient in phi of L = sum(dq Q) + d_neg_kl sum(neg_kl).
+
+        Q and ``tape`` came from ``sample_forward``, ``dq`` (S, B, K, A) is dL/dQ, and ``grad``
+        is the ``split`` of an (S, P) tensor, whose padding stays as it is.
+        """
+        params = self.cached_params()
+        locs, scales = params[:2]
+        dout, layers = dq.flatten(-2), self.layers
+        for i in reversed(range(len(layers))):
+            saved, _ = tape[i]
+            layer_grads = (grad.locs[i], grad.scales[i])
+            dx = layers[i].sample_backward(
+                locs[i], scales[i], saved, dout, layer_grads, input_grad=i > 0
+            )
+            if i > 0:  # through the ReLU, as its autograd backward does: 0 where it output 0
+                dout = torch.ops.aten.threshold_backward(dx, tape[i - 1][1], 0.0)
+        if d_neg_kl:
+            self.add_neg_kl_gradient(params, d_neg_kl, grad)
+        if self.scale_transform_derivative is not None:  # d sigma / d rho
+            grad.scale_block.mul_(self.scale_transform_derivative(self._cache.raw.scale_block))
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw a new held theta for the seeds whose index is in ``seeds``."""

@@ -14,6 +14,12 @@ thetas (``Noise``):
   outputs samples theta exactly and costs out, not in x out, normals. Factorized noise draws one
   theta per seed per call, as Fortunato et al. (2018) do.
 - ``HELD``: the theta last drawn by ``resample`` (acting with theta held for an episode).
+
+Training does not go through autograd: ``sample_forward`` is the ``SAMPLE`` pass keeping what
+its gradient needs, and ``sample_backward`` is that gradient derived by hand, a few batched
+products per layer (``tests/ge_agents/test_gradients.py`` checks it against autograd). It writes
+dL/d(loc) and dL/d(scale) (the scale as the layer reads it, sigma; the network applies the
+derivative of ``scale_transform``) into views of the gradient of phi, and returns dL/dx.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+SOFTPLUS_THRESHOLD = 20.0  # torch's: above it softplus(rho) rounds to rho in float32
 FACTORIZED_SIGMA0 = 0.5  # Fortunato et al. (2018), Section 3.1
 LOG_2PI_E = math.log(2 * math.pi * math.e)
 Params = dict[str, torch.Tensor]
@@ -38,6 +45,19 @@ class Noise(enum.Enum):
     MEAN = "mean"
     SAMPLE = "sample"
     HELD = "held"
+
+
+def softplus(rho: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Return sigma = log(1 + exp(rho)), and rho itself above 20, as ``F.softplus`` does.
+
+    Without ``out`` it is ``F.softplus`` (autograd). With ``out`` (no autograd) it writes
+    max(log1p(exp(min(rho, 20))), rho) there, the same function (softplus(rho) > rho), in
+    about half the time of ``F.softplus`` here; the two may differ in the last bit.
+    """
+    if out is None:
+        return F.softplus(rho)
+    torch.clamp(rho, max=SOFTPLUS_THRESHOLD, out=out)
+    return torch.maximum(out.exp_().log1p_(), rho, out=out)
 
 
 def per_seed_normal(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
@@ -54,7 +74,11 @@ def _uniform(shape: tuple[int, ...], fan_in: int, generator: torch.Generator) ->
 class DiracLinear(nn.Module):
     """q(theta) = delta(theta - phi): a plain linear layer (DQN, Bootstrapped DQN)."""
 
-    scale_transform: Callable[[torch.Tensor], torch.Tensor] | None = None
+    scale_transform: Callable[..., torch.Tensor] | None = None
+    """Maps stored scale entries to the stds the layer reads (``out=`` optional); None: as is."""
+    scale_transform_derivative: Callable[[torch.Tensor], torch.Tensor] | None = None
+    reads_variance = False
+    """Whether a ``SAMPLE`` pass reads sigma^2: the network's cache then supplies it."""
 
     def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float = 0.0):
         super().__init__()
@@ -82,6 +106,29 @@ class DiracLinear(nn.Module):
         """Return x W + b for inputs of shape (S, B, in)."""
         return torch.baddbmm(loc["bias"], x, loc["weight"])
 
+    def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
+        """The ``SAMPLE`` pass and what ``sample_backward`` needs: (out, saved)."""
+        return self.forward(loc, scale, x, Noise.SAMPLE, eps), (x,)
+
+    def sample_backward(
+        self,
+        loc: Params,
+        scale: Params,
+        saved: tuple,
+        dout: torch.Tensor,
+        grads: tuple[Params, Params],
+        input_grad: bool = True,
+    ) -> torch.Tensor | None:
+        """Write dL/dW = x^T dout and dL/db = sum_B dout into ``grads`` = (loc, scale) views.
+
+        Returns dL/dx = dout W^T (None unless ``input_grad``).
+        """
+        (x,) = saved
+        grad_loc, _ = grads
+        torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight"])
+        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias"])
+        return torch.bmm(dout, loc["weight"].transpose(1, 2)) if input_grad else None
+
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Nothing to draw: theta = phi."""
 
@@ -90,11 +137,18 @@ class DiracLinear(nn.Module):
         """Zero per seed: no entropy term in the loss (shape (S,))."""
         return scales.new_zeros(scales.shape[0])
 
+    @staticmethod
+    def entropy_gradient(scales: torch.Tensor) -> torch.Tensor:
+        """dH/d(scales): zero, shape (S, R)."""
+        return torch.zeros_like(scales)
+
 
 class GaussianLinear(DiracLinear):
     """Independent Gaussian per weight, N(mu, softplus(rho)^2) (GE; NoisyNet ``independent``)."""
 
-    scale_transform = staticmethod(F.softplus)
+    scale_transform = staticmethod(softplus)
+    scale_transform_derivative = staticmethod(torch.sigmoid)  # d softplus(rho) / d rho
+    reads_variance = True
 
     def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float):
         super().__init__(in_features, out_features, num_seeds)
@@ -138,8 +192,60 @@ class GaussianLinear(DiracLinear):
             return mean + torch.baddbmm(
                 bias_sigma * self.bias_eps, x, weight_sigma * self.weight_eps
             )
-        variance = torch.baddbmm(bias_sigma.square(), x.square(), weight_sigma.square())
-        return mean + variance.sqrt() * eps
+        return self._sample(mean, scale, x, eps)[0]
+
+    @staticmethod
+    def _sample(mean: torch.Tensor, scale: Params, x: torch.Tensor, eps: torch.Tensor) -> tuple:
+        """Local reparameterization: mean + sqrt(x^2 sigma_W^2 + sigma_b^2) * eps, and parts.
+
+        The variances sigma^2 come from ``scale`` when the network's cache put them there.
+        """
+        if "weight_variance" in scale:
+            weight_variance, bias_variance = scale["weight_variance"], scale["bias_variance"]
+        else:
+            weight_variance, bias_variance = (
+                scale["weight_sigma"].square(),
+                scale["bias_sigma"].square(),
+            )
+        x_squared = x.square()
+        std = torch.baddbmm(bias_variance, x_squared, weight_variance).sqrt_()
+        return torch.addcmul(mean, std, eps), (x, x_squared, weight_variance, std, eps)
+
+    def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
+        """The ``SAMPLE`` pass and what ``sample_backward`` needs: (out, saved)."""
+        return self._sample(torch.baddbmm(loc["bias_mu"], x, loc["weight_mu"]), scale, x, eps)
+
+    def sample_backward(
+        self,
+        loc: Params,
+        scale: Params,
+        saved: tuple,
+        dout: torch.Tensor,
+        grads: tuple[Params, Params],
+        input_grad: bool = True,
+    ) -> torch.Tensor | None:
+        """Gradients of out = x mu + b_mu + sqrt(v) eps, v = x^2 sigma_W^2 + sigma_b^2.
+
+        With u = dout eps / sqrt(v) = 2 dL/dv: dL/d mu_W = x^T dout, dL/d b_mu = sum_B dout,
+        dL/d sigma_W = 2 sigma_W dL/d(sigma_W^2) = sigma_W (x^2)^T u, dL/d sigma_b =
+        sigma_b sum_B u, and dL/dx = dout mu_W^T + 2 x (dL/dv sigma_W^2^T) = dout mu_W^T
+        + x (u sigma_W^2^T). Writes the first four into ``grads`` = (loc, scale) views and
+        returns the last (None unless ``input_grad``).
+        """
+        x, x_squared, weight_variance, std, eps = saved
+        grad_loc, grad_scale = grads
+        u = torch.mul(dout, eps).div_(std)
+        torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight_mu"])
+        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias_mu"])
+        weight_sigma, bias_sigma = scale["weight_sigma"], scale["bias_sigma"]
+        grad_scale["weight_sigma"].copy_(torch.bmm(x_squared.transpose(1, 2), u)).mul_(
+            weight_sigma
+        )
+        torch.mul(u.sum(dim=1, keepdim=True), bias_sigma, out=grad_scale["bias_sigma"])
+        if not input_grad:
+            return None
+        dx = torch.bmm(u, weight_variance.transpose(1, 2)).mul_(x)
+        return torch.baddbmm(dx, dout, loc["weight_mu"].transpose(1, 2))
 
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
@@ -152,6 +258,11 @@ class GaussianLinear(DiracLinear):
     def entropy(scales: torch.Tensor) -> torch.Tensor:
         """H(q) per seed from all its sigmas (S, R): sum of log(sigma) + R log(2 pi e) / 2."""
         return scales.log().sum(dim=1) + 0.5 * LOG_2PI_E * scales.shape[1]
+
+    @staticmethod
+    def entropy_gradient(scales: torch.Tensor) -> torch.Tensor:
+        """dH/d sigma = 1 / sigma, shape (S, R)."""
+        return scales.reciprocal()
 
 
 def _signed_sqrt(x: torch.Tensor) -> torch.Tensor:
@@ -191,9 +302,46 @@ class FactorizedLinear(DiracLinear):
         mean = torch.baddbmm(loc["bias_mu"], x, loc["weight_mu"])
         if noise is Noise.MEAN:
             return mean
-        f = _signed_sqrt(self.held_eps if noise is Noise.HELD else eps)
+        return self._sample(mean, scale, x, self.held_eps if noise is Noise.HELD else eps)[0]
+
+    def _sample(self, mean: torch.Tensor, scale: Params, x: torch.Tensor, eps) -> tuple:
+        """Return mean + ((x f_in) sigma_W + sigma_b) f_out and the parts its gradient needs."""
+        f = _signed_sqrt(eps)
         f_in, f_out = f[..., : self.in_features], f[..., self.in_features :]
-        return mean + torch.baddbmm(scale["bias_sigma"], x * f_in, scale["weight_sigma"]) * f_out
+        x_in = x * f_in
+        noise = torch.baddbmm(scale["bias_sigma"], x_in, scale["weight_sigma"])
+        return torch.addcmul(mean, noise, f_out), (x, x_in, f_in, f_out)
+
+    def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
+        """The ``SAMPLE`` pass and what ``sample_backward`` needs: (out, saved)."""
+        return self._sample(torch.baddbmm(loc["bias_mu"], x, loc["weight_mu"]), scale, x, eps)
+
+    def sample_backward(
+        self,
+        loc: Params,
+        scale: Params,
+        saved: tuple,
+        dout: torch.Tensor,
+        grads: tuple[Params, Params],
+        input_grad: bool = True,
+    ) -> torch.Tensor | None:
+        """Gradients of out = x mu_W + b_mu + ((x f_in) sigma_W + sigma_b) f_out.
+
+        With g = dout f_out: dL/d sigma_W = (x f_in)^T g, dL/d sigma_b = sum_B g and
+        dL/dx = dout mu_W^T + (g sigma_W^T) f_in (None unless ``input_grad``); the means'
+        gradients are a Dirac layer's. Writes all but dL/dx into ``grads`` = (loc, scale) views.
+        """
+        x, x_in, f_in, f_out = saved
+        grad_loc, grad_scale = grads
+        g = dout * f_out
+        torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight_mu"])
+        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias_mu"])
+        torch.bmm(x_in.transpose(1, 2), g, out=grad_scale["weight_sigma"])
+        torch.sum(g, dim=1, keepdim=True, out=grad_scale["bias_sigma"])
+        if not input_grad:
+            return None
+        dx = torch.bmm(g, scale["weight_sigma"].transpose(1, 2)).mul_(f_in)
+        return torch.baddbmm(dx, dout, loc["weight_mu"].transpose(1, 2))
 
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:

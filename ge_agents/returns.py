@@ -1,7 +1,8 @@
 """Return distributions Z_theta(s, a) and the losses they imply, as pure tensor functions.
 
 Shapes: ``q`` and ``target`` are (S, B, K) (seeds, minibatch, heads); ``mask`` is (S, B, K) with
-1 where head k trains on transition b; losses are per seed, shape (S,).
+1 where head k trains on transition b; losses are per seed, shape (S,). Each return model also
+gives its loss's gradient by hand, d loss / dq and d loss / d neg_kl, for the training step.
 """
 
 from __future__ import annotations
@@ -16,6 +17,12 @@ from ge_agents.posteriors import per_seed_normal
 def squared_td_loss(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean over minibatch and heads of (Q - x)^2, where ``mask`` is 1 (DQN's loss)."""
     return ((q - target).square() * mask).sum(dim=(1, 2)) / mask.sum(dim=(1, 2)).clamp(min=1)
+
+
+def squared_td_gradient(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Gradient of ``squared_td_loss`` in q, shape (S, B, K): 2 (Q - x) mask / mask count."""
+    count = mask.sum(dim=(1, 2), keepdim=True).clamp(min=1)
+    return (q - target).mul_(mask).mul_(2 / count)
 
 
 def gaussian_nll_loss(
@@ -49,10 +56,16 @@ class PointReturn:
 
     regularized = False
     """Whether the loss has the -KL(q || p) term (so the network computes it)."""
+    noise_scale = 0.0
+    """Targets are x = r + gamma (Q(s', a') + noise_scale * eps): no noise."""
 
     def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
         """Squared TD error per seed; a point return ignores the KL term."""
         return squared_td_loss(q, target, mask)
+
+    def loss_gradient(self, q, target, mask, entropy_scale) -> tuple[torch.Tensor, float]:
+        """(d loss / dq, d loss / d neg_kl = 0)."""
+        return squared_td_gradient(q, target, mask), 0.0
 
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """No noise: x = r + gamma Q(s', a')."""
@@ -67,12 +80,21 @@ class GaussianReturn:
     noisy_targets: bool = True
     regularized = True
 
+    @property
+    def noise_scale(self) -> float:
+        """Targets are x = r + gamma (Q(s', a') + noise_scale * eps): sigma, or 0 without noise."""
+        return self.sigma if self.noisy_targets else 0.0
+
     def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
         """GE's loss per seed."""
         return ge_loss(q, target, mask, self.sigma, neg_kl, entropy_scale)
 
+    def loss_gradient(self, q, target, mask, entropy_scale) -> tuple[torch.Tensor, float]:
+        """(d loss / dq, d loss / d neg_kl = -entropy_scale) of ``ge_loss``."""
+        return squared_td_gradient(q, target, mask).div_(2 * self.sigma**2), -entropy_scale
+
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """Return sigma * eps, eps ~ N(0, 1) per seed from its generator: a sample of Z(s', a')."""
-        if not self.noisy_targets:
+        if not self.noise_scale:
             return 0.0
-        return self.sigma * per_seed_normal(generators, shape)
+        return self.noise_scale * per_seed_normal(generators, shape)

@@ -1,0 +1,195 @@
+"""The training step's hand-derived gradients equal autograd's, on the same draws (float64)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from torch.nn import functional as F
+
+import ge_envs  # noqa: F401
+from ge_agents import make_agent
+from ge_agents.posteriors import (
+    DiracLinear,
+    FactorizedLinear,
+    GaussianLinear,
+    Noise,
+    softplus,
+)
+
+SEEDS, BATCH, IN, OUT = 2, 5, 4, 3
+
+
+class HandDerivedLayer(torch.autograd.Function):
+    """A layer's ``SAMPLE`` pass under autograd, with ``sample_backward`` as its backward."""
+
+    @staticmethod
+    def forward(ctx, layer, eps, x, *entries):
+        names = [*layer.loc_shapes(), *layer.scale_shapes()]
+        loc, scale = layer_dicts(layer, entries)
+        out, saved = layer.sample_forward(loc, scale, x, eps)
+        ctx.layer, ctx.names, ctx.entries, ctx.saved = layer, names, (loc, scale), saved
+        return out
+
+    @staticmethod
+    def backward(ctx, dout):
+        loc, scale = ctx.entries
+        grads = (
+            {k: torch.zeros_like(v) for k, v in loc.items()},
+            {k: torch.zeros_like(v) for k, v in scale.items()},
+        )
+        dx = ctx.layer.sample_backward(loc, scale, ctx.saved, dout, grads, input_grad=True)
+        entry_grads = [{**grads[0], **grads[1]}[name] for name in ctx.names]
+        return None, None, dx, *entry_grads
+
+
+def layer_dicts(layer, entries):
+    names = list(layer.loc_shapes())
+    loc = dict(zip(names, entries[: len(names)], strict=True))
+    scale = dict(zip(layer.scale_shapes(), entries[len(names) :], strict=True))
+    return loc, scale
+
+
+def layer_inputs(layer_class):
+    """A layer, its normals and float64 inputs x, locations and (positive) scales."""
+    generator = torch.Generator().manual_seed(0)
+    layer = layer_class(IN, OUT, SEEDS, rho=-1.0).double()
+    noise_shape = layer.noise_shape(BATCH)
+    eps = torch.randn(SEEDS, *noise_shape, generator=generator, dtype=torch.float64)
+    x = torch.randn(SEEDS, BATCH, IN, generator=generator, dtype=torch.float64)
+    entries = [
+        torch.randn(SEEDS, *shape, generator=generator, dtype=torch.float64)
+        for shape in layer.loc_shapes().values()
+    ] + [
+        0.1 + torch.rand(SEEDS, *shape, generator=generator, dtype=torch.float64)
+        for shape in layer.scale_shapes().values()
+    ]
+    return layer, eps, [t.requires_grad_() for t in (x, *entries)]
+
+
+LAYERS = [DiracLinear, GaussianLinear, FactorizedLinear]
+
+
+@pytest.mark.parametrize("layer_class", LAYERS, ids=lambda c: c.__name__)
+def test_a_layers_hand_derived_backward_passes_gradcheck(layer_class):
+    layer, eps, inputs = layer_inputs(layer_class)
+    assert torch.autograd.gradcheck(
+        lambda *t: HandDerivedLayer.apply(layer, eps, *t), inputs, eps=1e-6, atol=1e-8
+    )
+
+
+@pytest.mark.parametrize("layer_class", LAYERS, ids=lambda c: c.__name__)
+def test_a_layers_hand_derived_backward_equals_autograd_through_its_forward(layer_class):
+    layer, eps, (x, *entries) = layer_inputs(layer_class)
+    dout = torch.randn(SEEDS, BATCH, OUT, dtype=torch.float64)
+    hand = torch.autograd.grad(
+        (HandDerivedLayer.apply(layer, eps, x, *entries) * dout).sum(), [x, *entries]
+    )
+    loc, scale = layer_dicts(layer, entries)
+    reference = torch.autograd.grad(
+        (layer(loc, scale, x, Noise.SAMPLE, eps) * dout).sum(), [x, *entries]
+    )
+    for a, b in zip(hand, reference, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+
+
+CONFIGS = {
+    "dqn": ("dqn", {}),
+    "bdqn": ("bdqn", {}),
+    "noisynet-independent": ("noisynet", {"noise": "independent"}),
+    "noisynet-factorized": ("noisynet", {"noise": "factorized"}),
+    "ge-flat-prior": ("ge", {"prior_scale": None}),
+    "ge-gaussian-prior": ("ge", {"prior_scale": 1.0}),
+    "ge-no-target-noise": ("ge", {"prior_scale": None, "target_noise": False}),
+}
+
+
+def small_float64_agent(name, float64=True):
+    """A 2-seed agent of a small network in float64, a minibatch and one step's normals."""
+    algorithm, config = CONFIGS[name]
+    env = gym.make("ChainMDP-v0", n=4)
+    config = {
+        "hidden_sizes": (5, 3),
+        "batch_size": BATCH,
+        "learning_starts": 1,
+        "entropy_scale": 0.5,  # large, so that the KL term's gradient counts in the check
+        "rho": -1.0,
+        **config,
+    }
+    agent = make_agent(
+        algorithm, env.observation_space, env.action_space, config, seed=list(range(SEEDS))
+    )
+    if float64:
+        agent.online.double()
+        agent.target.double()
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        obs = rng.random((SEEDS, 4))
+        agent.observe(
+            obs,
+            rng.integers(0, 2, SEEDS),
+            rng.random(SEEDS),
+            rng.random((SEEDS, 4)),
+            rng.random(SEEDS) < 0.2,
+            np.zeros(SEEDS, bool),
+        )
+    sample = agent.buffer.sample(BATCH, agent.rngs)
+    batch = {
+        k: torch.from_numpy(v).double() if v.dtype == np.float32 else torch.from_numpy(v)
+        for k, v in sample.items()
+    }
+    return agent, batch, agent._step_noise(BATCH)
+
+
+class HandDerivedLoss(torch.autograd.Function):
+    """The agent's per-seed loss as a function of phi, with the hand-derived gradient."""
+
+    @staticmethod
+    def forward(ctx, phi, agent, batch, noise):
+        with torch.no_grad():
+            agent.online.phi.copy_(phi)
+        loss, gradient = agent.loss_and_gradient(batch, noise)
+        ctx.save_for_backward(gradient.clone())
+        return loss.clone()
+
+    @staticmethod
+    def backward(ctx, grad_loss):
+        (gradient,) = ctx.saved_tensors
+        return grad_loss[:, None] * gradient, None, None, None
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_the_hand_derived_loss_and_gradient_equal_autograd_of_the_reference_loss(name):
+    agent, batch, noise = small_float64_agent(name)
+    reference = agent.loss(batch, noise)
+    (reference_gradient,) = torch.autograd.grad(reference.sum(), agent.online.phi)
+    loss, gradient = agent.loss_and_gradient(batch, noise)
+    torch.testing.assert_close(loss, reference.detach(), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(gradient, reference_gradient, rtol=1e-10, atol=1e-12)
+    assert gradient.abs().sum() > 0
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_the_hand_derived_gradient_of_the_whole_loss_passes_gradcheck(name):
+    agent, batch, noise = small_float64_agent(name)
+    phi = agent.online.phi.detach().clone().requires_grad_()
+    assert torch.autograd.gradcheck(
+        lambda p: HandDerivedLoss.apply(p, agent, batch, noise), [phi], eps=1e-6, atol=1e-7
+    )
+
+
+def test_the_sigmas_used_for_acting_follow_phi_after_every_update():
+    # Fused Adam does not bump phi's version counter; the cache of sigmas must still refresh.
+    agent, _, _ = small_float64_agent("ge-flat-prior", float64=False)
+    for _ in range(3):
+        before = agent.online.cached_params()[2].clone()
+        agent.update()
+        sigmas = agent.online.cached_params()[2]
+        assert not torch.equal(sigmas, before)
+        torch.testing.assert_close(sigmas, agent.online.params()[2].detach(), rtol=2e-7, atol=0)
+
+
+def test_the_in_place_softplus_is_torchs_up_to_rounding_and_rho_itself_above_20():
+    rho = torch.linspace(-30, 100, 10_001)
+    out = torch.empty_like(rho)
+    torch.testing.assert_close(softplus(rho, out=out), F.softplus(rho), rtol=2e-7, atol=0)
+    assert torch.equal(out[rho > 20], rho[rho > 20])
