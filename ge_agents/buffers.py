@@ -13,22 +13,40 @@ class ReplayBuffer:
     Storage starts small and doubles up to ``capacity`` transitions per seed, so a short run never
     allocates the 1e6 default. Every seed adds one transition per lockstep step, so all seeds hold
     the same number; each seed samples its minibatch with its own ``np.random.Generator``.
+
+    A transition is one float32 row of all its fields side by side (the action as a float, exact
+    below 2**24), so storing a step is one write and drawing a minibatch one ``np.take`` over the
+    rows of every seed; ``data`` gives per-field views of that storage.
     """
 
     def __init__(self, num_seeds: int, capacity: int, obs_dim: int, num_heads: int):
         self.num_seeds, self.capacity = num_seeds, capacity
         self.size, self.cursor = 0, 0
-        shapes = {
-            "obs": ((obs_dim,), np.float32),
-            "action": ((), np.int64),
-            "reward": ((), np.float32),
-            "next_obs": ((obs_dim,), np.float32),
-            "terminated": ((), np.float32),
-            "mask": ((num_heads,), np.float32),
+        widths = {
+            "obs": obs_dim,
+            "action": 1,
+            "reward": 1,
+            "next_obs": obs_dim,
+            "terminated": 1,
+            "mask": num_heads,
         }
-        start = min(capacity, INITIAL_CAPACITY)
+        self.columns, start = {}, 0
+        for key, width in widths.items():
+            self.columns[key] = slice(start, start + width)
+            start += width
+        self.row_width = start
+        self._allocate(min(capacity, INITIAL_CAPACITY))
+
+    def _allocate(self, transitions: int) -> None:
+        """Make storage for ``transitions`` per seed, keeping what is stored."""
+        old = getattr(self, "storage", None)
+        self.storage = np.zeros((self.num_seeds, transitions, self.row_width), np.float32)
+        if old is not None:
+            self.storage[:, : old.shape[1]] = old
+        scalars = ("action", "reward", "terminated")
         self.data = {
-            k: np.zeros((num_seeds, start, *shape), dtype) for k, (shape, dtype) in shapes.items()
+            key: self.storage[..., cols.start] if key in scalars else self.storage[..., cols]
+            for key, cols in self.columns.items()
         }
 
     def __len__(self) -> int:
@@ -36,25 +54,31 @@ class ReplayBuffer:
 
     def _grow(self) -> None:
         """Double the storage (up to ``capacity``) once it is full and may still grow."""
-        allocated = self.data["obs"].shape[1]
+        allocated = self.storage.shape[1]
         if self.size < allocated or allocated >= self.capacity:
             return
-        new = min(2 * allocated, self.capacity)
-        for key, array in self.data.items():
-            grown = np.zeros((self.num_seeds, new, *array.shape[2:]), array.dtype)
-            grown[:, :allocated] = array
-            self.data[key] = grown
+        self._allocate(min(2 * allocated, self.capacity))
 
     def add(self, **transition: np.ndarray) -> None:
         """Store one transition per seed; each value has a leading axis of size S."""
         self._grow()
+        row = self.storage[:, self.cursor]
         for key, value in transition.items():
-            self.data[key][:, self.cursor] = value
+            row[:, self.columns[key]] = np.reshape(value, (self.num_seeds, -1))
         self.cursor = (self.cursor + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int, rngs: list[np.random.Generator]) -> dict[str, np.ndarray]:
-        """Draw ``batch_size`` transitions per seed, with replacement: arrays (S, B, ...)."""
+        """Draw ``batch_size`` transitions per seed, with replacement: arrays (S, B, ...).
+
+        The arrays are views of one gathered block; ``action`` is int64.
+        """
+        S, allocated = self.num_seeds, self.storage.shape[1]
         index = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
-        seeds = np.arange(self.num_seeds)[:, None]
-        return {key: array[seeds, index] for key, array in self.data.items()}
+        index += np.arange(0, S * allocated, allocated)[:, None]  # row of seed s in the flat view
+        rows = np.take(self.storage.reshape(S * allocated, -1), index, axis=0)
+        batch = {key: rows[..., cols] for key, cols in self.columns.items()}
+        for key in ("reward", "terminated"):
+            batch[key] = batch[key][..., 0]
+        batch["action"] = batch["action"][..., 0].astype(np.int64)
+        return batch

@@ -95,6 +95,46 @@ def make_optimizer(phi: torch.nn.Parameter, config: LearnerConfig) -> torch.opti
     return torch.optim.Adam([phi], lr=config.learning_rate, fused=True)
 
 
+def optimizer_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter) -> None:
+    """``optimizer.step()`` for the one parameter phi, calling fused Adam's kernel directly.
+
+    The same kernel on the same state as ``torch.optim.Adam.step`` (so the same bits, and
+    ``state_dict`` is untouched), without the optimizer's Python wrapper, which costs more than
+    the kernel on one seed. The first step (state not yet made) and any other optimizer or
+    option go through ``step()``.
+    """
+    state, group = optimizer.state.get(phi), optimizer.param_groups[0]
+    plain_fused_adam = (
+        isinstance(optimizer, torch.optim.Adam)
+        and group["fused"]
+        and not (group["amsgrad"] or group["capturable"] or group["differentiable"])
+        and not group.get("decoupled_weight_decay", False)
+        and not isinstance(group["lr"], torch.Tensor)
+    )
+    if not state or not plain_fused_adam:
+        optimizer.step()
+        return
+    beta1, beta2 = group["betas"]
+    state["step"].add_(1)
+    torch._fused_adam_(
+        [phi],
+        [phi.grad],
+        [state["exp_avg"]],
+        [state["exp_avg_sq"]],
+        [],
+        [state["step"]],
+        amsgrad=False,
+        lr=group["lr"],
+        beta1=beta1,
+        beta2=beta2,
+        weight_decay=group["weight_decay"],
+        eps=group["eps"],
+        maximize=group["maximize"],
+        grad_scale=None,
+        found_inf=None,
+    )
+
+
 class Learner:
     """S independent agents of one algorithm, trained in lockstep as one batched network.
 
@@ -157,7 +197,9 @@ class Learner:
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
         params = self.online.cached_params()
         q = self.online.q(params, obs, self._acting_noise(explore), self.generators)[:, 0]
-        if explore:
+        if self.num_heads == 1:
+            q = q[:, 0]
+        elif explore:
             q = q[torch.arange(self.num_seeds), torch.from_numpy(self.heads)]
         else:
             q = q.mean(dim=1)
@@ -165,16 +207,18 @@ class Learner:
         return q if self.batched else q[0]
 
     def act(self, obs, explore: bool = True):
-        """Pick actions by the algorithm's acting rule; greedy on the mean if not ``explore``."""
+        """Pick actions by the algorithm's acting rule; greedy on the mean if not ``explore``.
+
+        Epsilon-greedy draws one uniform u per seed: it explores if u < epsilon, and then takes
+        action floor(A u / epsilon), uniform given u < epsilon (one draw where two would do).
+        """
         actions = np.atleast_2d(self.q_values(obs, explore)).argmax(axis=-1)
         if explore and self.algorithm.epsilon_greedy:
+            epsilon, num_actions = self.config.epsilon, self.num_actions
             for s, rng in enumerate(self.rngs):
-                explores, random_action = (
-                    rng.random() < self.config.epsilon,
-                    rng.integers(self.num_actions),
-                )
-                if explores:
-                    actions[s] = random_action
+                u = rng.random()
+                if u < epsilon:
+                    actions[s] = min(int(num_actions * u / epsilon), num_actions - 1)
         return actions if self.batched else int(actions[0])
 
     def _start_episodes(self, seeds: np.ndarray) -> None:
@@ -290,8 +334,7 @@ class Learner:
         neg_kl = (
             self.online.neg_kl(self.online.cached_params()) if self.returns.regularized else None
         )
-        loss = self.returns.loss(q, target, mask, neg_kl, scale)
-        dq, d_neg_kl = self.returns.loss_gradient(q, target, mask, scale)
+        loss, dq, d_neg_kl = self.returns.loss_and_gradient(q, target, mask, neg_kl, scale)
         dq_all = torch.zeros_like(q_all).scatter_(-1, index, dq.unsqueeze(-1))
         phi = self.online.phi
         if self._gradient is None or self._gradient[0].dtype != phi.dtype:
@@ -331,12 +374,12 @@ class Learner:
         """
         lr, scale_lr = self.config.learning_rate, self.config.scale_learning_rate
         if scale_lr is None or scale_lr == lr or not self.online.scale_sizes:
-            self.optimizer.step()
+            optimizer_step(self.optimizer, self.online.phi)
         else:
             start = sum(self.online.loc_sizes)
             scales = self.online.phi[:, start : start + sum(self.online.scale_sizes)]
             before = scales.clone()
-            self.optimizer.step()
+            optimizer_step(self.optimizer, self.online.phi)
             scales.sub_(before).mul_(scale_lr / lr).add_(before)
         increment_version(self.online.phi)
 

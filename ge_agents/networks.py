@@ -31,7 +31,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from ge_agents.posteriors import Noise, Params, per_seed_normal
+from ge_agents.posteriors import Noise, Params, normal_rows_
 
 ROW_ALIGNMENT = 64
 
@@ -98,6 +98,7 @@ class QNetwork(nn.Module):
         self.phi = nn.Parameter(torch.stack([self._initial_row(g) for g in generators]))
         self.prior_precision = None if prior_scale is None else self._prior_precision(prior_scale)
         self._cache: _ParamsCache | None = None
+        self._draw_key = self._draw_buffer = self._draw_split = None
 
     def _prior_precision(self, prior_scale: float) -> torch.Tensor:
         """1 / s^2 for each weight's prior N(0, s^2), s = prior_scale / sqrt(fan_in), shape (R,).
@@ -200,11 +201,20 @@ class QNetwork(nn.Module):
         ]
 
     def _draw(self, noise: Noise, batch: int, generators) -> list[torch.Tensor | None]:
-        """Fresh normals for every layer of a ``SAMPLE`` pass, one draw per seed."""
+        """Fresh normals for every layer of a ``SAMPLE`` pass, one draw per seed.
+
+        They go into a buffer kept for the next pass of the same shape (acting draws one every
+        step); the pass's outputs never alias it.
+        """
         size = self.noise_size(batch)
         if noise is not Noise.SAMPLE or size == 0:
             return [None] * len(self.layers)
-        return self.split_noise(per_seed_normal(generators, (size,)), batch)
+        key = (batch, self.phi.dtype)
+        if self._draw_key != key:
+            self._draw_buffer = self.phi.new_empty(self.phi.shape[0], size)
+            self._draw_split, self._draw_key = self.split_noise(self._draw_buffer, batch), key
+        normal_rows_(self._draw_buffer, generators)
+        return self._draw_split
 
     def q(self, params, obs: torch.Tensor, noise: Noise, generators, eps=None) -> torch.Tensor:
         """Action values (S, B, K, A) of ``obs`` under ``noise``, from given ``params()``.
@@ -267,7 +277,7 @@ class QNetwork(nn.Module):
         x, tape, last = obs, [], len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             out, saved = layer.sample_forward(locs[i], scales[i], x, eps[i])
-            x = torch.relu(out) if i < last else out
+            x = out.relu_() if i < last else out  # the backward needs the ReLU's output only
             tape.append((saved, x))
         return x.unflatten(-1, (self.num_heads, self.num_actions)), tape
 

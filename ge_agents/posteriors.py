@@ -65,6 +65,16 @@ def per_seed_normal(generators: Sequence[torch.Generator], shape: tuple[int, ...
     return torch.stack([torch.randn(shape, generator=g) for g in generators])
 
 
+def normal_rows_(out: torch.Tensor, generators: Sequence[torch.Generator]) -> torch.Tensor:
+    """Fill ``out`` (S, ...) with standard normals in place, row s from ``generators[s]``.
+
+    Row s gets the numbers ``torch.randn(out.shape[1:], generator=generators[s])`` would give.
+    """
+    for row, generator in zip(out, generators, strict=True):
+        row.normal_(generator=generator)
+    return out
+
+
 def _uniform(shape: tuple[int, ...], fan_in: int, generator: torch.Generator) -> torch.Tensor:
     """PyTorch's default Linear init, U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
     bound = 1.0 / math.sqrt(fan_in)
@@ -238,8 +248,8 @@ class GaussianLinear(DiracLinear):
         torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight_mu"])
         torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias_mu"])
         weight_sigma, bias_sigma = scale["weight_sigma"], scale["bias_sigma"]
-        grad_scale["weight_sigma"].copy_(torch.bmm(x_squared.transpose(1, 2), u)).mul_(
-            weight_sigma
+        torch.mul(
+            torch.bmm(x_squared.transpose(1, 2), u), weight_sigma, out=grad_scale["weight_sigma"]
         )
         torch.mul(u.sum(dim=1, keepdim=True), bias_sigma, out=grad_scale["bias_sigma"])
         if not input_grad:

@@ -21,8 +21,17 @@ def squared_td_loss(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -
 
 def squared_td_gradient(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Gradient of ``squared_td_loss`` in q, shape (S, B, K): 2 (Q - x) mask / mask count."""
-    count = mask.sum(dim=(1, 2), keepdim=True).clamp(min=1)
-    return (q - target).mul_(mask).mul_(2 / count)
+    return squared_td_loss_and_gradient(q, target, mask)[1]
+
+
+def squared_td_loss_and_gradient(
+    q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``squared_td_loss`` and ``squared_td_gradient`` (the same bits) from one Q - x."""
+    count = mask.sum(dim=(1, 2), keepdim=True).clamp_(min=1)
+    masked = (q - target).mul_(mask)  # a 0/1 mask: (Q - x)^2 mask = ((Q - x) mask) (Q - x) mask
+    loss = masked.square().sum(dim=(1, 2)).div_(count.view(-1))
+    return loss, masked.mul_(2 / count)
 
 
 def gaussian_nll_loss(
@@ -67,6 +76,11 @@ class PointReturn:
         """(d loss / dq, d loss / d neg_kl = 0)."""
         return squared_td_gradient(q, target, mask), 0.0
 
+    def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
+        """(``loss``, d loss / dq, d loss / d neg_kl), sharing their work."""
+        loss, dq = squared_td_loss_and_gradient(q, target, mask)
+        return loss, dq, 0.0
+
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """No noise: x = r + gamma Q(s', a')."""
         return 0.0
@@ -92,6 +106,12 @@ class GaussianReturn:
     def loss_gradient(self, q, target, mask, entropy_scale) -> tuple[torch.Tensor, float]:
         """(d loss / dq, d loss / d neg_kl = -entropy_scale) of ``ge_loss``."""
         return squared_td_gradient(q, target, mask).div_(2 * self.sigma**2), -entropy_scale
+
+    def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
+        """(``loss``, d loss / dq, d loss / d neg_kl), sharing their work."""
+        squared, dq = squared_td_loss_and_gradient(q, target, mask)
+        loss = squared / (2 * self.sigma**2) - entropy_scale * neg_kl  # as ``ge_loss`` rounds
+        return loss, dq.div_(2 * self.sigma**2), -entropy_scale
 
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """Return sigma * eps, eps ~ N(0, 1) per seed from its generator: a sample of Z(s', a')."""
