@@ -38,6 +38,9 @@ CANDIDATES = {  # label -> (algorithm, config)
     "ge no entropy": ("ge", {"entropy_scale": 0.0}),
     "ge paper, theta per episode": ("ge", {"resample": "episode"}),
     "ge prior 1, theta per episode": ("ge", {"prior_scale": 1.0, "resample": "episode"}),
+    "ge prior 3, theta per episode": ("ge", {"prior_scale": 3.0, "resample": "episode"}),
+    "ge prior 3, sigma 0.01": ("ge", {"prior_scale": 3.0, "sigma": 0.01}),
+    "ge prior 3, no target noise": ("ge", {"prior_scale": 3.0, "target_noise": False}),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }

@@ -13,10 +13,13 @@ bdqn       point                 ensemble of K heads             one head per ep
 What makes GE differ from NoisyNet is one line of the table below: its return model is
 ``GaussianReturn``, whose loss is the Gaussian NLL minus H(q_phi) / |B| (eq. (7)) and whose
 targets carry the sigma * eps sample of Z (Algorithm 2, line 10); NoisyNet's point return
-drops both. Why GE escapes a bad start on the chain (SPEC 6): while an agent is stuck, the
-weights that unvisited states use get no data gradient, and the entropy term, which Adam rescales
-to steps of about the learning rate, widens them steadily until exploration reaches the reward.
-That relies on Adam and on the flat prior; the widths keep growing after the task is solved.
+drops both. Why GE escapes a bad start on the chain: while an agent is stuck, the weights that
+unvisited states use get no data gradient, and the entropy term, which Adam rescales to steps of
+about the learning rate, widens them steadily until exploration reaches the reward. Under the
+paper's flat prior nothing stops that walk, on any task: the widths of weights the output
+ignores grow without bound and the sampled network turns to noise. GE's default prior is
+therefore Gaussian (``LearnerConfig.prior_scale``), which bounds every width by its prior's;
+``prior_scale=None`` is the paper's flat prior (docs/ge-widths.md has the evidence).
 """
 
 from __future__ import annotations

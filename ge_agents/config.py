@@ -44,8 +44,10 @@ class LearnerConfig:
     """Hidden layers of the ReLU MLP (first author's code: 2 x 100)."""
     epsilon: float = 0.1
     """Exploration rate of epsilon-greedy ``dqn``, constant (the paper, Section 6.1)."""
-    sigma: float = 0.1
-    """GE's fixed return std: Z(s, a) = N(Q(s, a), sigma^2) (first author's code; Section 4.3)."""
+    sigma: float = 0.01
+    """GE's fixed return std: Z(s, a) = N(Q(s, a), sigma^2) (Section 4.3). 0.01 is in the paper's
+    grid (log10 sigma in [-8, -1]) and was chosen with ``prior_scale`` by this package's
+    measurements (docs/ge-widths.md); the first author's code used 0.1."""
     rho: float = field(default_factory=lambda: softplus_inverse(0.017))
     """Initial rho of every weight, std softplus(rho) = 0.017 (first author's code; Fortunato)."""
     noise: str = "independent"
@@ -55,11 +57,13 @@ class LearnerConfig:
     entropy_scale: float | None = None
     """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
     the replay size (the minibatch estimate of eq. (7) divided by |B|)."""
-    prior_scale: float | None = None
-    """GE's prior p(theta): None is the paper's flat prior, whose objective has no finite optimum
-    (the widths of weights the output ignores grow without bound); a float c is the Gaussian
-    prior N(0, c^2 / fan_in) per weight, and the loss uses KL(q || p) / |B| in place of
-    -H(q) / |B| (Blundell et al. 2015, Bayes by Backprop)."""
+    prior_scale: float | None = 3.0
+    """GE's prior p(theta) = N(0, c^2 / fan_in) per weight, c = ``prior_scale``; the loss uses
+    KL(q || p) / |B| in place of eq. (7)'s -H(q) / |B| (a proper prior as in Blundell et al.
+    2015, Bayes by Backprop). It bounds every width by its prior's. ``None`` is the paper's flat
+    prior, exactly eq. (7): under Adam the widths of weights the output ignores then grow without
+    bound. The default 3 was chosen with ``sigma`` by this package's measurements
+    (docs/ge-widths.md)."""
     optimizer: str = "adam"
     """``adam`` (first author's code), or ``sgd``: phi <- phi - alpha grad, as Algorithm 2 writes
     it."""

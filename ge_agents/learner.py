@@ -17,6 +17,10 @@ Deviations from the paper, each with its reason:
    does not say how to evaluate an ensemble, and the mean is deterministic.
 3. GE's entropy is divided by the replay size |B|: eq. (7) sums the NLL over B and
    the minibatch estimate of it is a mean, so both terms are scaled alike.
+4. GE's default prior over theta is N(0, c^2 / fan_in) (``prior_scale`` c = 3), not eq. (7)'s
+   flat prior, and its default sigma is 0.01: under Adam the flat prior lets the widths of
+   weights the output ignores grow without bound, and GE then loses to DQN on the sparse tasks
+   (docs/ge-widths.md). ``prior_scale=None, sigma=0.1`` is the paper's algorithm.
 
 The gradient step does not use autograd: the loss's gradient is derived by hand, layer by layer
 (``QNetwork.sample_backward``), which spares autograd's bookkeeping; ``loss`` keeps the

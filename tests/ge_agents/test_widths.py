@@ -11,7 +11,7 @@ from ge_agents import LearnerConfig, make_agent
 
 OBS_SPACE = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
 ACTION_SPACE = gym.spaces.Discrete(2)
-PAPER = {"prior_scale": None}  # the flat prior of eq. (7); Adam as the first author's code
+PAPER = {"prior_scale": None, "sigma": 0.1}  # eq. (7) exactly; Adam, as the first author's code
 
 
 def zero_target_agent(config, seed=0, transitions=2_000):
@@ -31,8 +31,8 @@ def mean_width(agent):
 
 
 @pytest.mark.slow
-def test_the_default_keeps_mean_sigma_theta_below_0_2_over_20000_updates_where_the_flat_prior_exceeds_1():
-    # Measured when this was written: the default 0.12, the flat prior 3.4 (its second hidden
+def test_the_default_keeps_mean_sigma_theta_below_0_4_over_20000_updates_where_the_flat_prior_exceeds_1():
+    # Measured when this was written: the default 0.30, the flat prior 3.4 (its second hidden
     # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step).
     widths = {}
     for name, config in (("default", None), ("paper", PAPER)):
@@ -40,7 +40,7 @@ def test_the_default_keeps_mean_sigma_theta_below_0_2_over_20000_updates_where_t
         for _ in range(20_000):
             agent.update()
         widths[name] = mean_width(agent)
-    assert widths["default"] < 0.2, widths
+    assert widths["default"] < 0.4, widths  # the mean of the prior stds is 0.356
     assert widths["paper"] > 1.0, widths
 
 
