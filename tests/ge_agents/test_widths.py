@@ -32,7 +32,7 @@ def mean_width(agent):
 
 @pytest.mark.slow
 def test_the_default_keeps_mean_sigma_theta_below_0_4_over_20000_updates_where_the_flat_prior_exceeds_1():
-    # Measured when this was written: the default 0.30, the flat prior 3.4 (its second hidden
+    # Measured when this was written: the default 0.28, the flat prior 3.4 (its second hidden
     # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step).
     widths = {}
     for name, config in (("default", None), ("paper", PAPER)):
@@ -54,7 +54,9 @@ def test_neg_kl_is_the_entropy_plus_the_expected_log_gaussian_prior_by_hand():
         for name in ("weight", "bias"):
             mu, sigma = locs[layer][f"{name}_mu"].double(), scales[layer][f"{name}_sigma"].double()
             entropy = (sigma.log() + 0.5 * math.log(2 * math.pi * math.e)).sum()
-            expected += float(entropy - ((mu.square() + sigma.square()) / (2 * prior_var)).sum())
+            expected += float(
+                (entropy - ((mu.square() + sigma.square()) / (2 * prior_var)).sum()).detach()
+            )
     assert float(agent.online.neg_kl(params)[0]) == pytest.approx(expected, rel=1e-5)
 
 
