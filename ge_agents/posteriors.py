@@ -322,9 +322,7 @@ class FactorizedLinear(DiracLinear):
         noise = torch.baddbmm(scale["bias_sigma"], x_in, scale["weight_sigma"])
         return torch.addcmul(mean, noise, f_out), (x, x_in, f_in, f_out)
 
-    def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
-        """The ``SAMPLE`` pass and what ``sample_backward`` needs: (out, saved)."""
-        return self._sample(torch.baddbmm(loc["bias_mu"], x, loc["weight_mu"]), scale, x, eps)
+    sample_forward = GaussianLinear.sample_forward  # the mean as GE's, then its own noise
 
     def sample_backward(
         self,
