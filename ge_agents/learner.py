@@ -409,7 +409,8 @@ class Learner:
         if all_scales.numel() == 0:
             return entry
         for layer, layer_scales in enumerate(scales):
-            values = torch.cat([v[i].flatten() for v in layer_scales.values()])
+            sigmas = [v[i].flatten() for k, v in layer_scales.items() if k.endswith("_sigma")]
+            values = torch.cat(sigmas)  # the cache also holds the variances sigma^2
             entry[f"sigma_theta_{layer}"] = float(values.mean())
         entry["sigma_theta_max"] = float(all_scales[i].max())
         return entry

@@ -8,11 +8,14 @@ from ge_agents import LearnerConfig, make_agent
 from tests.ge_agents.helpers import chain_agent, run_steps
 
 
-def test_defaults_are_the_first_authors():
+def test_defaults_are_the_first_authors_but_ges_prior_and_sigma():
     config = LearnerConfig()
     assert (config.learning_rate, config.batch_size, config.gamma) == (1e-3, 64, 0.99)
     assert (config.learning_starts, config.target_update_period) == (500, 100)
-    assert config.hidden_sizes == (100, 100) and config.sigma == 0.1
+    assert config.hidden_sizes == (100, 100)
+    # chosen by this package's measurements (docs/ge-widths.md); the first author used a flat
+    # prior and sigma = 0.1
+    assert (config.prior_scale, config.sigma) == (3.0, 0.01)
     assert float(torch.nn.functional.softplus(torch.tensor(config.rho))) == pytest.approx(0.017)
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.sigma = 1.0
