@@ -1,4 +1,4 @@
-"""The standard evaluation protocol of ge-exploration (SPEC 4).
+"""The standard evaluation protocol of ge-exploration.
 
 Protocol files (``spec``), the seed schedule (``seeds``), the runner (``runner``), the result
 schema (``results``), metrics (``metrics``), plots (``plots``), reports and the ``ge-eval`` CLI.

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-# A run "solves" a task when its windowed metric reaches this (SPEC 6 for the chain; Gymnasium's
+# A run "solves" a task when its windowed metric reaches this (10 for the chain; Gymnasium's
 # reward thresholds, in the paper's metric, for the sparse tasks).
 SOLVE_THRESHOLDS = {
     "ChainMDP-v0": 10.0,
@@ -70,7 +70,7 @@ def mean_with_ci(
 def episodes_to_solve(values: np.ndarray, threshold: float, window: int) -> float:
     """First episode (from 0) whose full window's mean reaches ``threshold``; NaN if none.
 
-    Only full windows count (episodes ``window - 1`` on), as SPEC 6 defines "solved": the mean
+    Only full windows count (episodes ``window - 1`` on), as "solved" is defined here: the mean
     of the last ``window`` episodes, so one lucky early episode does not solve a task.
 
     Args:

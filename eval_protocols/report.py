@@ -1,4 +1,4 @@
-"""``ge-eval report``: a markdown table per results folder, lucky starts listed apart (SPEC 6)."""
+"""``ge-eval report``: a markdown table per results folder, lucky starts listed apart."""
 
 from __future__ import annotations
 
@@ -119,7 +119,7 @@ def report(folder: Path, protocol) -> str:
     if is_lucky.any():
         lines += [
             "",
-            "Lucky starts, apart: runs whose untrained greedy policy already reaches sN (SPEC 6).",
+            "Lucky starts, apart: runs whose untrained greedy policy already reaches sN.",
             "",
             *_table(frame[is_lucky], protocol, {}),
         ]

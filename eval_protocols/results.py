@@ -1,4 +1,4 @@
-"""The fixed result schema (SPEC 4) and the files of a results folder.
+"""The fixed result schema and the files of a results folder.
 
 ``OUT/<protocol>/protocol.yaml`` is the resolved protocol; ``OUT/<protocol>/runs/<label>/`` holds
 one ``seed-<seed>.csv`` per run, one row per episode, with exactly ``RESULT_COLUMNS``:

@@ -207,7 +207,7 @@ def _make_agent(run: Run, env: gym.Env, agent_seeds: list[int]):
 def _initial_greedy_reaches(
     protocol: Protocol, run: Run, agent, env: gym.Env, count: int
 ) -> list[bool | None]:
-    """Chain only: whether each seed's untrained greedy policy reaches sN (SPEC 6).
+    """Chain only: whether each seed's untrained greedy policy reaches sN (a "lucky" start).
 
     Not asked of outside agents: their greedy acting might draw from their random streams.
     """

@@ -1,4 +1,4 @@
-"""Protocol files (SPEC 4): load YAML strictly, validate, resolve ``scales`` and ``grid``.
+"""Protocol files: load YAML strictly, validate, resolve ``scales`` and ``grid``.
 
 A protocol is data. Its keys equal the dataclass fields below, and loading is strict: an unknown
 key, a wrong type or a bad value is a ``ProtocolError`` whose one line names the file, the key

@@ -3,9 +3,9 @@
     ge-train ALGORITHM ENV_ID [--env-kwargs k=v ...] [--seeds 0 1 2] [--episodes E]
              [--set key=value ...] [--out DIR]
 
-Writes ``DIR/seed-<s>.csv`` (the results schema of SPEC 4) and ``DIR/seed-<s>.pt`` (the agent
-when it finished) per seed, and prints one summary line per seed. Bad arguments exit with
-status 2 and one line naming the problem.
+Writes ``DIR/seed-<s>.csv`` (the results schema, ``ge_agents.training.RESULT_COLUMNS``) and
+``DIR/seed-<s>.pt`` (the agent when it finished) per seed, and prints one summary line per
+seed. Bad arguments exit with status 2 and one line naming the problem.
 """
 
 from __future__ import annotations

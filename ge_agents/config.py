@@ -23,9 +23,9 @@ def softplus_inverse(sigma: float) -> float:
 class LearnerConfig:
     """Hyperparameters of the generic learner (Algorithm 1) and its instances.
 
-    The paper gives no defaults; they come from the first author's earlier code (SPEC 3
-    "Defaults") unless a field says otherwise. Fields an algorithm does not use are ignored by it
-    (``epsilon`` by everything but ``dqn``, ``sigma`` by everything but ``ge``).
+    The paper gives no defaults; they come from the first author's earlier code unless a field
+    says otherwise. Fields an algorithm does not use are ignored by it (``epsilon`` by everything
+    but ``dqn``, ``sigma`` by everything but ``ge``).
     """
 
     learning_rate: float = 1e-3

@@ -160,7 +160,7 @@ def result_row(
     metric: float,
     episodes_per_iteration: int = EPISODES_PER_ITERATION,
 ) -> dict[str, Any]:
-    """One row of the results schema (SPEC 4) for ``episode``."""
+    """One row of the results schema for ``episode``."""
     return {
         "protocol": protocol,
         "env_id": env_id,

@@ -1,4 +1,4 @@
-"""The quantity the paper plots for each task (SPEC 4, the ``metric`` column of results)."""
+"""The quantity the paper plots for each task (the ``metric`` column of results)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-# Figure 2a, Chain MDP with 10 states: GE, NoisyNet, DQN and Bootstrapped DQN; the paper's claim (SPEC 5):
+# Figure 2a, Chain MDP with 10 states: GE, NoisyNet, DQN and Bootstrapped DQN; the paper's claim:
 # N=10 all solve; N=50 DQN makes no progress and GE converges faster than NoisyNet;
 # N=100 DQN and NoisyNet are stuck while GE makes progress.
-# Full budget: 30 iterations of 20 episodes (600 episodes; SPEC 6 saw GE solve within 283),
+# Full budget: 30 iterations of 20 episodes (600 episodes; a prototype GE solved within 283),
 # with one greedy evaluation episode per iteration (DQN's epsilon hides what it learned).
 name: fig2a-chain-n10
 description: Figure 2a, Chain MDP with 10 states

@@ -1,5 +1,5 @@
 # Figure 2d: state-visit frequency of GE vs DQN within the first iteration of training on a
-# chain of 128 states (the paper's text: "within the first 10 episodes"). The claim (SPEC 5):
+# chain of 128 states (the paper's text: "within the first 10 episodes"). The paper's claim:
 # GE visits a much wider range of states than DQN. One iteration of 10 episodes.
 name: fig2d-visits-n128
 description: Figure 2d, state visits in the first 10 episodes, Chain MDP with 128 states

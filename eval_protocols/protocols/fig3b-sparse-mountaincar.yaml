@@ -1,4 +1,4 @@
-# Figure 3b, Sparse MountainCar: GE vs NoisyNet vs DQN. The claim (SPEC 5): GE progresses faster than DQN and NoisyNet
+# Figure 3b, Sparse MountainCar: GE vs NoisyNet vs DQN. The paper's claim: GE progresses faster than DQN and NoisyNet
 # (on Sparse MountainCar, DQN and NoisyNet rarely reach the goal). Metric: the paper's
 # (CartPole: episode length; MountainCar: 1 if the goal was reached; Acrobot: minus the length).
 # Full budget: 40 iterations of 20 episodes (the paper's Figure 3 x axis spans tens of iterations).

@@ -1,6 +1,6 @@
 # Figure 3d: the states (position, velocity) that GE and DQN visit on Sparse MountainCar after
 # 10 and 30 iterations. Iterations are counted from 0 in result files, so these are the
-# iterations numbered 10 and 30 in the figure (9 and 29 here). The claim (SPEC 5): GE covers
+# iterations numbered 10 and 30 in the figure (9 and 29 here). The paper's claim: GE covers
 # far more of the state space; DQN stays near the valley.
 name: fig3d-mountaincar-visits
 description: Figure 3d, visit trajectories on Sparse MountainCar after 10 and 30 iterations
