@@ -81,6 +81,14 @@ def _uniform(shape: tuple[int, ...], fan_in: int, generator: torch.Generator) ->
     return torch.empty(shape).uniform_(-bound, bound, generator=generator)
 
 
+def _linear_backward(
+    x: torch.Tensor, dout: torch.Tensor, grad_weight: torch.Tensor, grad_bias: torch.Tensor
+) -> None:
+    """Write the gradients of x W + b, x^T dout and sum_B dout, into the given views."""
+    torch.bmm(x.transpose(1, 2), dout, out=grad_weight)
+    torch.sum(dout, dim=1, keepdim=True, out=grad_bias)
+
+
 class DiracLinear(nn.Module):
     """q(theta) = delta(theta - phi): a plain linear layer (DQN, Bootstrapped DQN)."""
 
@@ -135,8 +143,7 @@ class DiracLinear(nn.Module):
         """
         (x,) = saved
         grad_loc, _ = grads
-        torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight"])
-        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias"])
+        _linear_backward(x, dout, grad_loc["weight"], grad_loc["bias"])
         return torch.bmm(dout, loc["weight"].transpose(1, 2)) if input_grad else None
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
@@ -245,8 +252,7 @@ class GaussianLinear(DiracLinear):
         x, x_squared, weight_variance, std, eps = saved
         grad_loc, grad_scale = grads
         u = torch.mul(dout, eps).div_(std)
-        torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight_mu"])
-        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias_mu"])
+        _linear_backward(x, dout, grad_loc["weight_mu"], grad_loc["bias_mu"])
         weight_sigma, bias_sigma = scale["weight_sigma"], scale["bias_sigma"]
         torch.mul(
             torch.bmm(x_squared.transpose(1, 2), u), weight_sigma, out=grad_scale["weight_sigma"]
@@ -342,10 +348,8 @@ class FactorizedLinear(DiracLinear):
         x, x_in, f_in, f_out = saved
         grad_loc, grad_scale = grads
         g = dout * f_out
-        torch.bmm(x.transpose(1, 2), dout, out=grad_loc["weight_mu"])
-        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias_mu"])
-        torch.bmm(x_in.transpose(1, 2), g, out=grad_scale["weight_sigma"])
-        torch.sum(g, dim=1, keepdim=True, out=grad_scale["bias_sigma"])
+        _linear_backward(x, dout, grad_loc["weight_mu"], grad_loc["bias_mu"])
+        _linear_backward(x_in, g, grad_scale["weight_sigma"], grad_scale["bias_sigma"])
         if not input_grad:
             return None
         dx = torch.bmm(g, scale["weight_sigma"].transpose(1, 2)).mul_(f_in)
