@@ -19,15 +19,13 @@ def squared_td_loss(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -
     return ((q - target).square() * mask).sum(dim=(1, 2)) / mask.sum(dim=(1, 2)).clamp(min=1)
 
 
-def squared_td_gradient(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Gradient of ``squared_td_loss`` in q, shape (S, B, K): 2 (Q - x) mask / mask count."""
-    return squared_td_loss_and_gradient(q, target, mask)[1]
-
-
 def squared_td_loss_and_gradient(
     q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``squared_td_loss`` and ``squared_td_gradient`` (the same bits) from one Q - x."""
+    """``squared_td_loss`` (the same bits) and its gradient in q, from one Q - x.
+
+    The gradient is 2 (Q - x) mask / mask count; shapes (S,) and (S, B, K).
+    """
     count = mask.sum(dim=(1, 2), keepdim=True).clamp_(min=1)
     masked = (q - target).mul_(mask)  # a 0/1 mask: (Q - x)^2 mask = ((Q - x) mask) (Q - x) mask
     loss = masked.square().sum(dim=(1, 2)).div_(count.view(-1))
@@ -72,10 +70,6 @@ class PointReturn:
         """Squared TD error per seed; a point return ignores the KL term."""
         return squared_td_loss(q, target, mask)
 
-    def loss_gradient(self, q, target, mask, entropy_scale) -> tuple[torch.Tensor, float]:
-        """(d loss / dq, d loss / d neg_kl = 0)."""
-        return squared_td_gradient(q, target, mask), 0.0
-
     def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
         """(``loss``, d loss / dq, d loss / d neg_kl), sharing their work."""
         loss, dq = squared_td_loss_and_gradient(q, target, mask)
@@ -102,10 +96,6 @@ class GaussianReturn:
     def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
         """GE's loss per seed."""
         return ge_loss(q, target, mask, self.sigma, neg_kl, entropy_scale)
-
-    def loss_gradient(self, q, target, mask, entropy_scale) -> tuple[torch.Tensor, float]:
-        """(d loss / dq, d loss / d neg_kl = -entropy_scale) of ``ge_loss``."""
-        return squared_td_gradient(q, target, mask).div_(2 * self.sigma**2), -entropy_scale
 
     def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
         """(``loss``, d loss / dq, d loss / d neg_kl), sharing their work."""
