@@ -28,19 +28,30 @@ from ge_agents.training import train_lockstep
 EPISODES, WINDOW = 200, 20
 SPARSE_TASKS = ("SparseCartPole-v0", "SparseMountainCar-v0", "SparseAcrobot-v0")
 CHAINS = (10, 50, 100)
-CANDIDATES = {  # label -> (algorithm, config)
-    "ge paper (Adam, flat prior)": ("ge", {}),
-    "ge Adam lr 1e-4": ("ge", {"learning_rate": 1e-4}),
-    "ge SGD (Algorithm 2)": ("ge", {"optimizer": "sgd"}),
-    "ge rho lr 1e-4": ("ge", {"scale_learning_rate": 1e-4}),
-    "ge prior 1": ("ge", {"prior_scale": 1.0}),
-    "ge prior 3": ("ge", {"prior_scale": 3.0}),
-    "ge no entropy": ("ge", {"entropy_scale": 0.0}),
-    "ge paper, theta per episode": ("ge", {"resample": "episode"}),
-    "ge prior 1, theta per episode": ("ge", {"prior_scale": 1.0, "resample": "episode"}),
-    "ge prior 3, theta per episode": ("ge", {"prior_scale": 3.0, "resample": "episode"}),
-    "ge prior 3, sigma 0.01": ("ge", {"prior_scale": 3.0, "sigma": 0.01}),
-    "ge prior 3, no target noise": ("ge", {"prior_scale": 3.0, "target_noise": False}),
+PAPER_GE = {"prior_scale": None, "sigma": 0.1}  # flat prior and the first author's sigma
+# label -> (algorithm, config); the GE rows vary the paper's GE one option at a time
+CANDIDATES = {
+    "ge paper (Adam, flat prior)": ("ge", PAPER_GE),
+    "ge Adam lr 1e-4": ("ge", {**PAPER_GE, "learning_rate": 1e-4}),
+    "ge SGD (Algorithm 2)": ("ge", {**PAPER_GE, "optimizer": "sgd"}),
+    "ge rho lr 1e-4": ("ge", {**PAPER_GE, "scale_learning_rate": 1e-4}),
+    "ge prior 1": ("ge", {**PAPER_GE, "prior_scale": 1.0}),
+    "ge prior 3": ("ge", {**PAPER_GE, "prior_scale": 3.0}),
+    "ge no entropy": ("ge", {**PAPER_GE, "entropy_scale": 0.0}),
+    "ge paper, theta per episode": ("ge", {**PAPER_GE, "resample": "episode"}),
+    "ge prior 1, theta per episode": (
+        "ge",
+        {**PAPER_GE, "prior_scale": 1.0, "resample": "episode"},
+    ),
+    "ge prior 3, theta per episode": (
+        "ge",
+        {**PAPER_GE, "prior_scale": 3.0, "resample": "episode"},
+    ),
+    "ge prior 3, sigma 0.01": ("ge", {**PAPER_GE, "prior_scale": 3.0, "sigma": 0.01}),
+    "ge prior 3, no target noise": (
+        "ge",
+        {**PAPER_GE, "prior_scale": 3.0, "target_noise": False},
+    ),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }
