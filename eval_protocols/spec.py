@@ -187,7 +187,7 @@ def _check_agent(source: str, path: str, value: Any) -> AgentSpec:
     return AgentSpec(algorithm, dict(config))
 
 
-def _check_env(source: str, value: Any) -> tuple[str, dict]:
+def _check_env(source: str, value: Any) -> tuple[str, dict, gym.Space]:
     value = _check_keys(source, "env", value, ENV_KEYS, required=("id",))
     env_id, kwargs = value["id"], value.get("kwargs", {}) or {}
     gym.register_envs(ge_envs)
@@ -196,10 +196,27 @@ def _check_env(source: str, value: Any) -> tuple[str, dict]:
     if not isinstance(kwargs, dict):
         _fail(source, "env.kwargs", f"must be a mapping, got {kwargs!r}")
     try:
-        gym.make(env_id, **kwargs).close()
+        env = gym.make(env_id, **kwargs)
     except (TypeError, ValueError) as error:
         _fail(source, "env.kwargs", str(error).splitlines()[0])
-    return env_id, dict(kwargs)
+    action_space = env.action_space
+    env.close()
+    return env_id, dict(kwargs), action_space
+
+
+def _check_action_kind(source: str, label: str, algorithm: str, env_id: str, space) -> None:
+    """A built-in algorithm must fit the env's actions: value learners discrete, ddpg a Box."""
+    if is_outside_agent(algorithm):
+        return
+    continuous = isinstance(space, gym.spaces.Box)
+    if ALGORITHMS[algorithm].actor_critic != continuous:
+        kind = "continuous" if continuous else "discrete"
+        allowed = [name for name, a in ALGORITHMS.items() if a.actor_critic == continuous]
+        _fail(
+            source,
+            f"agents.{label}.algorithm",
+            f"{algorithm!r} cannot act in {env_id}, whose actions are {kind}; allowed: {allowed}",
+        )
 
 
 def _check_seeds(source: str, value: Any) -> tuple[int, ...]:
@@ -314,7 +331,7 @@ def _parse_resolved(raw: dict, source: str) -> Protocol:
     description = raw.get("description", "")
     if not isinstance(description, str):
         _fail(source, "description", f"must be a string, got {description!r}")
-    env_id, env_kwargs = _check_env(source, raw["env"])
+    env_id, env_kwargs, action_space = _check_env(source, raw["env"])
     if not isinstance(raw["agents"], dict) or not raw["agents"]:
         _fail(source, "agents", "must map at least one agent label to {algorithm, config}")
     agents = {}
@@ -322,6 +339,7 @@ def _parse_resolved(raw: dict, source: str) -> Protocol:
         if not isinstance(label, str) or not NAME_PATTERN.match(label):
             _fail(source, f"agents.{label}", "agent labels must match [a-z0-9-]+")
         agents[label] = _check_agent(source, f"agents.{label}", agent)
+        _check_action_kind(source, label, agents[label].algorithm, env_id, action_space)
     resolved = {k: v for k, v in raw.items() if k != "scales"}
     budget = _check_budget(source, raw["budget"])
     metrics = _check_metrics(source, raw.get("metrics"), env_id)

@@ -10,6 +10,10 @@ ge         Gaussian N(Q, sigma)  Gaussian, sigma = softplus(rho)  argmax, theta 
 bdqn       point                 ensemble of K heads             one head per episode
 =========  ====================  ==============================  ==========================
 
+The actor-critic instances (Section 4.4, ``ge_agents.actor_critic``) pair one of these critics
+with a deterministic actor pi(s): ``ddpg`` (Dirac critic, Gaussian action noise),
+``ddpg-noisynet`` and ``ddpg-ge`` (NoisyNet's and GE's critics, acting with pi(s) itself).
+
 What makes GE differ from NoisyNet is one line of the table below: its return model is
 ``GaussianReturn``, whose loss is the Gaussian NLL minus H(q_phi) / |B| (eq. (7)) and whose
 targets carry the sigma * eps sample of Z (Algorithm 2, line 10); NoisyNet's point return
@@ -30,6 +34,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from ge_agents.actor_critic import ActorCriticLearner
 from ge_agents.config import LearnerConfig
 from ge_agents.learner import Learner
 from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear
@@ -51,6 +56,10 @@ class Algorithm:
     """Acting: take a uniformly random action with probability ``epsilon``."""
     ensemble: bool = False
     """q_phi is uniform over ``num_heads`` heads; act with one head per episode."""
+    actor_critic: bool = False
+    """Continuous actions: the network is the critic Q_theta(s, a) of a deterministic actor."""
+    action_noise: bool = False
+    """Actor-critic acting: add Gaussian noise to pi(s) (else act with pi(s) itself)."""
     paper: str = ""
 
 
@@ -81,6 +90,28 @@ ALGORITHMS: dict[str, Algorithm] = {
         ensemble=True,
         paper="Osband et al. 2016, Deep Exploration via Bootstrapped DQN",
     ),
+    "ddpg": Algorithm(
+        "ddpg",
+        layer=lambda c: DiracLinear,
+        returns=lambda c: PointReturn(),
+        actor_critic=True,
+        action_noise=True,
+        paper="Lillicrap et al. 2016, Continuous Control with Deep Reinforcement Learning",
+    ),
+    "ddpg-noisynet": Algorithm(
+        "ddpg-noisynet",
+        layer=lambda c: NOISY_LAYERS[c.noise],
+        returns=lambda c: PointReturn(),
+        actor_critic=True,
+        paper="Tang & Agrawal 2018, Section 4.4, with NoisyNet's critic",
+    ),
+    "ddpg-ge": Algorithm(
+        "ddpg-ge",
+        layer=lambda c: GaussianLinear,
+        returns=lambda c: GaussianReturn(c.sigma, noisy_targets=c.target_noise),
+        actor_critic=True,
+        paper="Tang & Agrawal 2018, Section 4.4, DDPG with a randomized (GE) critic",
+    ),
 }
 
 
@@ -95,16 +126,19 @@ def make_agent(
     """Build an agent of ``algorithm`` (one of ``ALGORITHMS``) for the given spaces.
 
     Args:
-        algorithm: ``dqn``, ``noisynet``, ``ge`` or ``bdqn``.
+        algorithm: ``dqn``, ``noisynet``, ``ge``, ``bdqn``, ``ddpg``, ``ddpg-noisynet`` or
+            ``ddpg-ge``.
         observation_space: a ``Box`` (flattened).
-        action_space: a ``Discrete``.
+        action_space: a ``Discrete`` for the value learners, a bounded one-dimensional ``Box``
+            for the ``ddpg`` family.
         config: a ``LearnerConfig`` or a mapping of its fields (unknown fields are an error).
         seed: one seed, or a list of seeds to train in lockstep.
         num_seeds: with an int ``seed``, train seeds ``seed .. seed + num_seeds - 1`` in lockstep.
 
     Returns:
-        A ``Learner``. With one int seed and ``num_seeds=1`` it is unbatched (``act`` takes one
-        observation); otherwise every argument and result has a leading axis of S seeds.
+        A ``Learner`` (an ``ActorCriticLearner`` for the ``ddpg`` family). With one int seed
+        and ``num_seeds=1`` it is unbatched (``act`` takes one observation); otherwise every
+        argument and result has a leading axis of S seeds.
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {sorted(ALGORITHMS)}, got {algorithm!r}")
@@ -121,4 +155,5 @@ def make_agent(
         seeds = list(seed)
         if not seeds:
             raise ValueError("seed must be an int or a non-empty list of ints")
-    return Learner(ALGORITHMS[algorithm], observation_space, action_space, config, seeds, batched)
+    learner = ActorCriticLearner if ALGORITHMS[algorithm].actor_critic else Learner
+    return learner(ALGORITHMS[algorithm], observation_space, action_space, config, seeds, batched)

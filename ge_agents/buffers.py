@@ -14,17 +14,26 @@ class ReplayBuffer:
     allocates the 1e6 default. Every seed adds one transition per lockstep step, so all seeds hold
     the same number; each seed samples its minibatch with its own ``np.random.Generator``.
 
-    A transition is one float32 row of all its fields side by side (the action as a float, exact
-    below 2**24), so storing a step is one write and drawing a minibatch one ``np.take`` over the
-    rows of every seed; ``data`` gives per-field views of that storage.
+    A transition is one float32 row of all its fields side by side (a discrete action as a float,
+    exact below 2**24), so storing a step is one write and drawing a minibatch one ``np.take``
+    over the rows of every seed; ``data`` gives per-field views of that storage. With
+    ``action_dim`` the actions are continuous vectors of that size, kept as floats.
     """
 
-    def __init__(self, num_seeds: int, capacity: int, obs_dim: int, num_heads: int):
+    def __init__(
+        self,
+        num_seeds: int,
+        capacity: int,
+        obs_dim: int,
+        num_heads: int,
+        action_dim: int | None = None,
+    ):
         self.num_seeds, self.capacity = num_seeds, capacity
         self.size, self.cursor = 0, 0
+        self.discrete = action_dim is None
         widths = {
             "obs": obs_dim,
-            "action": 1,
+            "action": 1 if self.discrete else action_dim,
             "reward": 1,
             "next_obs": obs_dim,
             "terminated": 1,
@@ -43,7 +52,7 @@ class ReplayBuffer:
         self.storage = np.zeros((self.num_seeds, transitions, self.row_width), np.float32)
         if old is not None:
             self.storage[:, : old.shape[1]] = old
-        scalars = ("action", "reward", "terminated")
+        scalars = ("action", "reward", "terminated") if self.discrete else ("reward", "terminated")
         self.data = {
             key: self.storage[..., cols.start] if key in scalars else self.storage[..., cols]
             for key, cols in self.columns.items()
@@ -71,7 +80,7 @@ class ReplayBuffer:
     def sample(self, batch_size: int, rngs: list[np.random.Generator]) -> dict[str, np.ndarray]:
         """Draw ``batch_size`` transitions per seed, with replacement: arrays (S, B, ...).
 
-        The arrays are views of one gathered block; ``action`` is int64.
+        The arrays are views of one gathered block; a discrete ``action`` is int64 (S, B).
         """
         S, allocated = self.num_seeds, self.storage.shape[1]
         index = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
@@ -80,5 +89,6 @@ class ReplayBuffer:
         batch = {key: rows[..., cols] for key, cols in self.columns.items()}
         for key in ("reward", "terminated"):
             batch[key] = batch[key][..., 0]
-        batch["action"] = batch["action"][..., 0].astype(np.int64)
+        if self.discrete:
+            batch["action"] = batch["action"][..., 0].astype(np.int64)
         return batch

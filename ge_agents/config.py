@@ -25,7 +25,8 @@ class LearnerConfig:
 
     The paper gives no defaults; they come from the first author's earlier code unless a field
     says otherwise. Fields an algorithm does not use are ignored by it (``epsilon`` by everything
-    but ``dqn``, ``sigma`` by everything but ``ge``).
+    but ``dqn``, ``sigma`` by everything but ``ge`` and ``ddpg-ge``, the actor's fields by the
+    value learners).
     """
 
     learning_rate: float = 1e-3
@@ -75,6 +76,15 @@ class LearnerConfig:
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5
     """Bootstrapped DQN: probability that a head trains on a transition (Osband et al. 2016)."""
+    actor_learning_rate: float = 1e-4
+    """DDPG: Adam step size of the actor; ``learning_rate`` is the critic's (Lillicrap et al.
+    2016, whose critic step is 1e-3 as well)."""
+    tau: float = 0.001
+    """DDPG: soft target updates phi- <- tau phi + (1 - tau) phi- after every gradient step, for
+    actor and critic (Lillicrap et al. 2016); ``target_update_period`` is not used."""
+    action_noise: float = 0.1
+    """``ddpg``: std of its Gaussian action noise, as a fraction of the largest action (TD3's
+    DDPG baseline, Fujimoto et al. 2018); the randomized critics add no action noise."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -130,6 +140,9 @@ _RANGES = {
     "scale_learning_rate": (lambda v: v is None or v > 0, "None or > 0"),
     "num_heads": (lambda v: v >= 1, ">= 1"),
     "mask_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "actor_learning_rate": (lambda v: v > 0, "> 0"),
+    "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "action_noise": (lambda v: v >= 0, ">= 0"),
 }
 
 

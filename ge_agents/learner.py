@@ -146,6 +146,9 @@ class Learner:
     ``observe`` takes scalars; with ``batched=True`` every argument has a leading axis of S.
     """
 
+    action_dim: int | None = None
+    """The size of a continuous action, an input of the network (None: discrete actions)."""
+
     def __init__(
         self,
         algorithm: Algorithm,
@@ -157,13 +160,13 @@ class Learner:
     ):
         self.algorithm, self.config, self.seeds = algorithm, config, [int(s) for s in seeds]
         self.batched, self.num_seeds = batched, len(self.seeds)
-        self.obs_dim, self.num_actions = _check_spaces(observation_space, action_space)
+        self.obs_dim, self.num_actions = self._check_spaces(observation_space, action_space)
         self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
         self.num_heads = config.num_heads if algorithm.ensemble else 1
         self.returns = algorithm.returns(config)
         self.online = QNetwork(
             algorithm.layer(config),
-            self.obs_dim,
+            self.obs_dim + (self.action_dim or 0),
             self.num_actions,
             config.hidden_sizes,
             self.generators,
@@ -175,12 +178,14 @@ class Learner:
         self._noise_buffer = self._gradient = None
         self.optimizer = make_optimizer(self.online.phi, config)
         self.buffer = ReplayBuffer(
-            self.num_seeds, config.buffer_size, self.obs_dim, self.num_heads
+            self.num_seeds, config.buffer_size, self.obs_dim, self.num_heads, self.action_dim
         )
         self.env_steps, self.updates = 0, 0
         self._loss_sums, self._loss_counts = np.zeros(self.num_seeds), np.zeros(self.num_seeds)
         self.heads = np.zeros(self.num_seeds, dtype=np.int64)
         self._start_episodes(np.arange(self.num_seeds))
+
+    _check_spaces = staticmethod(_check_spaces)
 
     # ---- acting -------------------------------------------------------------------------------
 
@@ -246,7 +251,7 @@ class Learner:
             mask = np.ones((S, 1))
         self.buffer.add(
             obs=np.asarray(obs, dtype=np.float32).reshape(S, -1),
-            action=np.asarray(action, dtype=np.int64).reshape(S),
+            action=np.asarray(action, dtype=np.float32).reshape(S, -1),
             reward=np.asarray(reward, dtype=np.float32).reshape(S),
             next_obs=np.asarray(next_obs, dtype=np.float32).reshape(S, -1),
             terminated=np.asarray(terminated, dtype=np.float32).reshape(S),
@@ -294,13 +299,21 @@ class Learner:
 
         theta-_j ~ q_phi- for each element, a' greedy w.r.t. Q_theta-_j(s'_j, .).
         """
-        params = self.target.cached_params()
-        next_q = self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
-        next_q = next_q.amax(dim=-1)
+        next_q = self._next_values(batch, noise)
         if noise.returns is not None:
             next_q.add_(noise.returns, alpha=self.returns.noise_scale)
         bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
         return torch.addcmul(batch["reward"][..., None], bootstrap, next_q)
+
+    def _next_values(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
+        """Q_theta-_j(s'_j, a') with a' greedy w.r.t. it, shape (S, B, K)."""
+        params = self.target.cached_params()
+        next_q = self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
+        return next_q.amax(dim=-1)
+
+    def _inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """What the network reads for a minibatch: the observations."""
+        return batch["obs"]
 
     def _action_index(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """The taken actions as a gather index into action values (S, B, K, 1)."""
@@ -316,7 +329,7 @@ class Learner:
         if noise is None:
             noise = self._step_noise(batch["obs"].shape[1])
         params = self.online.params()
-        q_all = self.online.q(params, batch["obs"], Noise.SAMPLE, None, noise.online)
+        q_all = self.online.q(params, self._inputs(batch), Noise.SAMPLE, None, noise.online)
         q = q_all.gather(-1, self._action_index(batch)).squeeze(-1)  # (S, B, K)
         target = self._td_target(batch, noise)
         neg_kl = self.online.neg_kl(params)
@@ -331,7 +344,7 @@ class Learner:
         The same loss as ``loss`` on the same ``noise``, computed without autograd; the gradient
         is a buffer that the next call overwrites.
         """
-        q_all, tape = self.online.sample_forward(batch["obs"], noise.online)
+        q_all, tape = self.online.sample_forward(self._inputs(batch), noise.online)
         index = self._action_index(batch)
         q = q_all.gather(-1, index).squeeze(-1)
         target, mask, scale = self._td_target(batch, noise), batch["mask"], self._entropy_scale()
@@ -354,20 +367,31 @@ class Learner:
         ``target_update_period`` env steps.
         """
         stats: dict[str, float] = {}
-        if len(self.buffer) >= max(self.config.learning_starts, 1):
-            sample = self.buffer.sample(self.config.batch_size, self.rngs)
-            batch = {k: torch.from_numpy(v) for k, v in sample.items()}
-            noise = self._step_noise(self.config.batch_size)
-            loss, self.online.phi.grad = self.loss_and_gradient(batch, noise)
-            self._step()
-            self.updates += 1
-            losses = loss.double().numpy()
-            self._loss_sums += losses
-            self._loss_counts += 1
-            stats["loss"] = float(losses.mean())
+        if self._learning():
+            stats["loss"] = self._gradient_step(self._sample())
         if self.env_steps % self.config.target_update_period == 0:
             self.sync_target()
         return stats
+
+    def _learning(self) -> bool:
+        """Whether enough transitions are stored for gradient steps (``learning_starts``)."""
+        return len(self.buffer) >= max(self.config.learning_starts, 1)
+
+    def _sample(self) -> dict[str, torch.Tensor]:
+        """A minibatch of ``batch_size`` transitions per seed, as tensors (S, B, ...)."""
+        sample = self.buffer.sample(self.config.batch_size, self.rngs)
+        return {k: torch.from_numpy(v) for k, v in sample.items()}
+
+    def _gradient_step(self, batch: dict[str, torch.Tensor]) -> float:
+        """One optimizer step of the network on ``batch``; returns the loss, mean over seeds."""
+        noise = self._step_noise(self.config.batch_size)
+        loss, self.online.phi.grad = self.loss_and_gradient(batch, noise)
+        self._step()
+        self.updates += 1
+        losses = loss.double().numpy()
+        self._loss_sums += losses
+        self._loss_counts += 1
+        return float(losses.mean())
 
     @torch.no_grad()
     def _step(self) -> None:

@@ -10,7 +10,11 @@ zero padding. The layers read views of it. This shape is what makes the network 
 - seeds stay apart bit for bit: elementwise kernels run SIMD code on whole blocks and scalar code
   on a tensor's tail, which round differently (Adam's fused kernel, exp, log), so each row is
   padded to a multiple of ``ROW_ALIGNMENT`` entries and a seed's entries sit at the same block
-  positions whatever its place in the batch (with one torch thread, as the package runs).
+  positions whatever its place in the batch (with one torch thread, as the package runs);
+- a batched product with one output column is a matrix-vector product for one seed and a batch
+  of matrix products for several, which round differently, so a network with one output (a
+  critic, a one-dimensional actor) computes a second one that nothing reads
+  (``MIN_OUTPUT_WIDTH``): its weights get no data gradient, only the prior's.
 
 The fresh normals of a ``SAMPLE`` pass are drawn for all layers in one call per seed.
 
@@ -34,6 +38,7 @@ from torch import nn
 from ge_agents.posteriors import Noise, Params, normal_rows_
 
 ROW_ALIGNMENT = 64
+MIN_OUTPUT_WIDTH = 2
 
 
 class SplitPhi(NamedTuple):
@@ -81,7 +86,8 @@ class QNetwork(nn.Module):
         self.scale_transform_derivative = layer.scale_transform_derivative
         self.reads_variance = layer.reads_variance
         self.entropy_of, self.entropy_gradient_of = layer.entropy, layer.entropy_gradient
-        sizes = [obs_dim, *hidden_sizes, num_heads * num_actions]
+        self.num_outputs = num_heads * num_actions
+        sizes = [obs_dim, *hidden_sizes, max(self.num_outputs, MIN_OUTPUT_WIDTH)]
         self.layers = nn.ModuleList(
             layer(n_in, n_out, S, rho) for n_in, n_out in zip(sizes, sizes[1:], strict=False)
         )
@@ -169,8 +175,12 @@ class QNetwork(nn.Module):
         return cache.params
 
     def _new_cache(self) -> _ParamsCache:
-        """Views of phi and of phi-shaped buffers for its sigmas and variances (same strides)."""
-        raw = self.split(self.phi)
+        """Views of phi and of phi-shaped buffers for its sigmas and variances (same strides).
+
+        The views are of ``phi.detach()``, so they may be read under autograd too (an actor's
+        gradient through a critic), where views of phi made without autograd may not.
+        """
+        raw = self.split(self.phi.detach())
         if self.scale_transform is None:
             return _ParamsCache(
                 raw, raw, None, (raw.locs, raw.scales, raw.scale_block, raw.loc_block)
@@ -229,7 +239,11 @@ class QNetwork(nn.Module):
             x = layer.forward(locs[i], scales[i], x, noise, eps[i])  # no module hooks here
             if i < last:
                 x = torch.relu(x)
-        return x.unflatten(-1, (self.num_heads, self.num_actions))
+        return self._outputs(x)
+
+    def _outputs(self, x: torch.Tensor) -> torch.Tensor:
+        """The last layer's (S, B, width) as (S, B, K, A), less the unread column if any."""
+        return x[..., : self.num_outputs].unflatten(-1, (self.num_heads, self.num_actions))
 
     def forward(self, obs: torch.Tensor, noise: Noise, generators) -> torch.Tensor:
         """Return action values of shape (S, B, K, A) under ``noise``."""
@@ -279,7 +293,7 @@ class QNetwork(nn.Module):
             out, saved = layer.sample_forward(locs[i], scales[i], x, eps[i])
             x = out.relu_() if i < last else out  # the backward needs the ReLU's output only
             tape.append((saved, x))
-        return x.unflatten(-1, (self.num_heads, self.num_actions)), tape
+        return self._outputs(x), tape
 
     def sample_backward(self, tape: list, dq: torch.Tensor, d_neg_kl: float, grad: SplitPhi):
         """Write into ``grad`` the gradient in phi of L = sum(dq Q) + d_neg_kl sum(neg_kl).
@@ -290,6 +304,10 @@ class QNetwork(nn.Module):
         params = self.cached_params()
         locs, scales = params[:2]
         dout, layers = dq.flatten(-2), self.layers
+        if dout.shape[-1] < self.layers[-1].out_features:  # nothing reads the spare output
+            dout = torch.nn.functional.pad(
+                dout, (0, self.layers[-1].out_features - dout.shape[-1])
+            )
         for i in reversed(range(len(layers))):
             saved, _ = tape[i]
             layer_grads = (grad.locs[i], grad.scales[i])

@@ -4,7 +4,22 @@ import gymnasium as gym
 import numpy as np
 
 import ge_envs  # noqa: F401
-from ge_agents import make_agent
+from ge_agents import ALGORITHMS, make_agent
+
+
+def task_env(algorithm, n=10):
+    """A small task the algorithm can act in: the chain, or InvertedPendulum for the ddpg family."""
+    if ALGORITHMS[algorithm].actor_critic:
+        return gym.make("InvertedPendulum-v5")
+    return gym.make("ChainMDP-v0", n=n)
+
+
+def task_agent(algorithm, seed=0, **config):
+    """An unbatched agent of ``algorithm`` and its ``task_env``."""
+    env = task_env(algorithm)
+    return make_agent(
+        algorithm, env.observation_space, env.action_space, config or None, seed=seed
+    ), env
 
 
 def chain_agent(algorithm, n=10, seed=0, **config):

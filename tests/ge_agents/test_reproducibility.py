@@ -1,20 +1,19 @@
 """Seeds alone decide a run: no global RNG, same seed same run, batch-mates change nothing."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 import ge_envs  # noqa: F401
 from ge_agents import ALGORITHMS, make_agent
-from tests.ge_agents.helpers import chain_agent, run_steps
+from tests.ge_agents.helpers import chain_agent, run_steps, task_agent, task_env
 
 LOCKSTEP_STEPS = 2000
 
 
 def run_lockstep(algorithm, seeds, steps, n=10):
-    """Train seeds in lockstep on their own chains; return actions of shape (steps, S)."""
-    envs = [gym.make("ChainMDP-v0", n=n) for _ in seeds]
+    """Train seeds in lockstep on their own tasks; return actions of shape (steps, S, ...)."""
+    envs = [task_env(algorithm, n) for _ in seeds]
     agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, seed=seeds)
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)])
     history = []
@@ -35,7 +34,7 @@ def run_lockstep(algorithm, seeds, steps, n=10):
 @pytest.mark.parametrize("algorithm", list(ALGORITHMS))
 def test_a_run_leaves_numpy_and_torch_global_rng_untouched(algorithm):
     np_state, torch_state = np.random.get_state(), torch.get_rng_state()
-    agent, env = chain_agent(algorithm, learning_starts=20)
+    agent, env = task_agent(algorithm, learning_starts=20)
     run_steps(agent, env, 100)
     assert np.array_equal(np.random.get_state()[1], np_state[1])
     assert torch.equal(torch.get_rng_state(), torch_state)
@@ -45,7 +44,7 @@ def test_a_run_leaves_numpy_and_torch_global_rng_untouched(algorithm):
 def test_same_seed_twice_gives_identical_actions_and_parameters(algorithm):
     runs = []
     for _ in range(2):
-        agent, env = chain_agent(algorithm, seed=7, learning_starts=50)
+        agent, env = task_agent(algorithm, seed=7, learning_starts=50)
         runs.append((run_steps(agent, env, 300), [p.detach() for p in agent.online.parameters()]))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     for a, b in zip(runs[0][1], runs[1][1], strict=True):

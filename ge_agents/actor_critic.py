@@ -1,0 +1,202 @@
+"""DDPG with randomized critics (Section 4.4): the value learner's critic, plus an actor.
+
+The critic is the value learner's network, loss and gradient step, reading (s, a) side by side
+and giving one value: ``ActorCriticLearner`` is a ``Learner`` whose greedy action a' of the
+target is the target actor's pi-(s'), so ``ddpg``, ``ddpg-noisynet`` and ``ddpg-ge`` differ
+exactly as ``dqn``, ``noisynet`` and ``ge`` do, in q_phi(theta) and Z_theta(s, a). The GE critic
+is trained by eq. (7) as in Algorithm 2 with a' = pi-(s').
+
+The actor pi(s) = c + h tanh(f(s)) is a deterministic ReLU MLP of Dirac layers (the same
+``QNetwork`` class), its output scaled to the action bounds [c - h, c + h]. After every critic
+step it takes one Adam step on -mean_j Q_theta(s_j, pi(s_j)) with one theta ~ q_phi drawn for the
+whole update (a fresh one each update, so the actor follows one sampled critic: the paper's "at
+each update we sample a parameter"); then both targets move softly, phi- <- tau phi +
+(1 - tau) phi- (Lillicrap et al. 2016). ``ddpg`` explores with Gaussian action noise; the
+randomized critics add none and act with pi(s) itself: their exploration comes only from the
+sampled critics the actor follows.
+
+Choices the paper leaves open, with their sources: Lillicrap et al.'s step sizes (critic 1e-3,
+actor 1e-4), tau = 0.001, batch 64 and gamma 0.99; this package's 2 x 100 MLPs (Lillicrap used
+400 x 300) with the action entering the critic's first layer (Lillicrap: the second) and PyTorch's
+default initialisation; TD3's DDPG baseline's Gaussian action noise N(0, (0.1 h)^2), clipped to
+the bounds (Fujimoto et al. 2018). The critic's gradient is the value learner's hand-derived
+one; the actor's, through the sampled critic, is autograd's.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch.autograd.graph import increment_version
+
+from ge_agents.config import LearnerConfig
+from ge_agents.learner import Learner, StepNoise, _select_seeds, optimizer_step
+from ge_agents.networks import QNetwork
+from ge_agents.posteriors import DiracLinear, Noise
+
+if TYPE_CHECKING:
+    from ge_agents.algorithms import Algorithm
+
+
+class ActorCriticLearner(Learner):
+    """S seeds of DDPG with a critic q_phi(theta), trained in lockstep; see the module doc.
+
+    ``act`` returns float actions of shape (S, action_dim) (or (action_dim,) unbatched).
+    """
+
+    def __init__(
+        self,
+        algorithm: Algorithm,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        config: LearnerConfig,
+        seeds: Sequence[int],
+        batched: bool,
+    ):
+        super().__init__(algorithm, observation_space, action_space, config, seeds, batched)
+        self.actor = QNetwork(
+            DiracLinear,
+            self.obs_dim,
+            self.action_dim,
+            config.hidden_sizes,
+            self.generators,
+            rho=0.0,
+        )
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(
+            [self.actor.phi], lr=config.actor_learning_rate, fused=True
+        )
+        low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
+        self.low, self.high = low, high
+        self.center = torch.from_numpy((high + low) / 2)
+        self.half_range = torch.from_numpy((high - low) / 2)
+        self.noise_std = (config.action_noise * (high - low) / 2).astype(np.float64)
+
+    def _check_spaces(self, observation_space: gym.Space, action_space: gym.Space):
+        """Set ``action_dim`` and return (obs_dim, 1): the critic gives one value per (s, a)."""
+        if not isinstance(action_space, gym.spaces.Box) or len(action_space.shape) != 1:
+            raise ValueError(
+                f"action_space must be a one-dimensional gymnasium.spaces.Box, got {action_space}"
+            )
+        if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
+            raise ValueError(f"action_space must have finite bounds, got {action_space}")
+        if not isinstance(observation_space, gym.spaces.Box):
+            raise ValueError(
+                f"observation_space must be gymnasium.spaces.Box, got {observation_space}"
+            )
+        self.action_dim = int(action_space.shape[0])
+        return int(np.prod(observation_space.shape)), 1
+
+    # ---- acting -------------------------------------------------------------------------------
+
+    def policy(self, actor: QNetwork, params, obs: torch.Tensor) -> torch.Tensor:
+        """pi(s) = c + h tanh(f(s)) of observations (S, B, obs_dim), shape (S, B, action_dim)."""
+        out = actor.q(params, obs, Noise.MEAN, None)[:, :, 0]
+        return torch.addcmul(self.center, self.half_range, torch.tanh(out))
+
+    @torch.no_grad()
+    def act(self, obs, explore: bool = True):
+        """pi(s); ``ddpg`` adds its Gaussian noise when exploring, clipped to the bounds.
+
+        The noise of seed s comes from that seed's numpy stream.
+        """
+        obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
+        actions = self.policy(self.actor, self.actor.cached_params(), obs)[:, 0].numpy()
+        if explore and self.algorithm.action_noise:
+            noise = np.stack([rng.normal(0.0, self.noise_std) for rng in self.rngs])
+            actions = np.clip(actions + noise, self.low, self.high).astype(np.float32)
+        return actions if self.batched else actions[0]
+
+    def q_values(self, obs, explore: bool = True) -> np.ndarray:
+        """Not defined for continuous actions: use ``act``."""
+        raise TypeError("an actor-critic agent has no table of action values; use act()")
+
+    # ---- learning -----------------------------------------------------------------------------
+
+    def _inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The critic reads the observation and the action side by side."""
+        return torch.cat([batch["obs"], batch["action"]], dim=-1)
+
+    def _action_index(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The critic's one output is the value of the taken action."""
+        return batch["obs"].new_zeros(batch["obs"].shape[:2] + (1, 1), dtype=torch.int64)
+
+    def _next_values(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
+        """Q_theta-_j(s'_j, pi-(s'_j)), theta-_j ~ q_phi- per element, shape (S, B, 1)."""
+        next_obs = batch["next_obs"]
+        next_action = self.policy(self.actor_target, self.actor_target.cached_params(), next_obs)
+        params = self.target.cached_params()
+        inputs = torch.cat([next_obs, next_action], dim=-1)
+        return self.target.q(params, inputs, Noise.SAMPLE, None, noise.target)[..., 0]
+
+    def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
+        """-mean_j Q_theta(s_j, pi(s_j)) per seed (S,) under the critic's held theta (autograd)."""
+        critic_params = self.online.cached_params()
+        action = self.policy(self.actor, self.actor.params(), obs)
+        inputs = torch.cat([obs, action], dim=-1)
+        return -self.online.q(critic_params, inputs, Noise.HELD, None).mean(dim=(1, 2, 3))
+
+    def _actor_step(self, obs: torch.Tensor) -> None:
+        """Draw one theta ~ q_phi per seed, then one Adam step of the actor through it."""
+        self.online.resample(torch.arange(self.num_seeds), self.generators)
+        with torch.enable_grad():
+            (self.actor.phi.grad,) = torch.autograd.grad(
+                self.actor_loss(obs).sum(), self.actor.phi
+            )
+        optimizer_step(self.actor_optimizer, self.actor.phi)
+        increment_version(self.actor.phi)
+
+    def update(self) -> dict[str, float]:
+        """A critic step, an actor step and soft target updates (once ``learning_starts``).
+
+        Returns ``{"loss": the critic's loss, mean over seeds}`` after a step, else ``{}``.
+        """
+        if not self._learning():
+            return {}
+        batch = self._sample()
+        loss = self._gradient_step(batch)
+        self._actor_step(batch["obs"])
+        self.soft_update()
+        return {"loss": loss}
+
+    @torch.no_grad()
+    def soft_update(self) -> None:
+        """phi- <- tau phi + (1 - tau) phi-, for critic and actor."""
+        for online, target in ((self.online, self.target), (self.actor, self.actor_target)):
+            target.phi.lerp_(online.phi, self.config.tau)
+
+    def sync_target(self) -> None:
+        """Hard copies of both networks into their targets."""
+        super().sync_target()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+
+    # ---- saving -------------------------------------------------------------------------------
+
+    def state(self, seed_index: int | None = None) -> dict[str, Any]:
+        """The value learner's state (the critic's) plus the actor's."""
+        state = super().state(seed_index)
+        actor = {
+            "actor": self.actor.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+        }
+        if seed_index is None:
+            actor = copy.deepcopy(actor)
+        else:
+            actor = _select_seeds(actor, seed_index, self.num_seeds)
+        return {**state, "action_dim": self.action_dim, **actor}
+
+    def load(self, path) -> None:
+        """Restore a saved state of the same algorithm and shape (``weights_only=True``)."""
+        super().load(path)
+        state = torch.load(path, weights_only=True)
+        if state.get("action_dim") != self.action_dim:
+            raise ValueError(f"{path} holds action_dim {state.get('action_dim')}")
+        self.actor.load_state_dict(state["actor"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
