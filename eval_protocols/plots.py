@@ -18,12 +18,22 @@ import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 
 from eval_protocols.metrics import mean_with_ci, state_visit_frequency, windowed_return  # noqa: E402
+from ge_envs.metrics import PAPER_METRICS  # noqa: E402
 
-ALGORITHM_COLOURS = {"ge": 0, "noisynet": 1, "dqn": 2, "bdqn": 3}
-METRIC_LABELS = {
-    "SparseCartPole-v0": "episode length",
-    "SparseMountainCar-v0": "goal reached",
-    "SparseAcrobot-v0": "minus episode length",
+# Each DDPG variant shares the colour of the value learner its critic is.
+ALGORITHM_COLOURS = {
+    "ge": 0,
+    "noisynet": 1,
+    "dqn": 2,
+    "bdqn": 3,
+    "ddpg-ge": 0,
+    "ddpg-noisynet": 1,
+    "ddpg": 2,
+}
+METRIC_KIND_LABELS = {
+    "length": "episode length",
+    "goal_reached": "goal reached",
+    "minus_length": "minus episode length",
 }
 
 
@@ -49,7 +59,8 @@ def palette(labels) -> dict[str, tuple]:
 
 def metric_label(env_id: str, window: int) -> str:
     """The y label: the paper's metric of the task, windowed."""
-    return f"{METRIC_LABELS.get(env_id, 'return')} (window {window})"
+    kind = PAPER_METRICS.get(env_id.split(":")[-1])
+    return f"{METRIC_KIND_LABELS.get(kind, 'return')} (window {window})"
 
 
 def curves(frame: pd.DataFrame, window: int, episodes_per_iteration: int, ax=None):

@@ -140,9 +140,18 @@ def plan(protocol: Protocol, out: Path, record_wall_time: bool = False) -> list[
 
 # Relative cost of one lockstep env step (with its gradient step) per algorithm, dqn = 1:
 # measured with bench/agents.py's ``our_rate`` (5 seeds in lockstep, ChainMDP-v0 n=50, one torch
-# thread) on this project's 2-core machine, best of 2 rounds. They only order jobs; an outside
+# thread) on this project's 2-core machine, best of 2 rounds; the ddpg family with bench/ddpg.py
+# (8 seeds, InvertedPendulum-v5) against dqn's rate there. They only order jobs; an outside
 # agent ("module:Class") counts 1.
-STEP_COST = {"dqn": 1.0, "bdqn": 1.1, "noisynet": 2.3, "ge": 2.5}
+STEP_COST = {
+    "dqn": 1.0,
+    "bdqn": 1.1,
+    "noisynet": 2.3,
+    "ge": 2.5,
+    "ddpg": 2.1,
+    "ddpg-noisynet": 3.7,
+    "ddpg-ge": 3.9,
+}
 
 
 def horizon(env_id: str, env_kwargs: dict[str, Any]) -> int:

@@ -19,8 +19,9 @@ Choices the paper leaves open, with their sources: Lillicrap et al.'s step sizes
 actor 1e-4), tau = 0.001, batch 64 and gamma 0.99; this package's 2 x 100 MLPs (Lillicrap used
 400 x 300) with the action entering the critic's first layer (Lillicrap: the second) and PyTorch's
 default initialisation; TD3's DDPG baseline's Gaussian action noise N(0, (0.1 h)^2), clipped to
-the bounds (Fujimoto et al. 2018). The critic's gradient is the value learner's hand-derived
-one; the actor's, through the sampled critic, is autograd's.
+the bounds (Fujimoto et al. 2018). Both gradients are derived by hand, as the value learner's:
+the critic's is the value learner's, the actor's goes back through the sampled critic
+(``QNetwork.held_input_gradient``); ``actor_loss`` keeps autograd's as the reference.
 """
 
 from __future__ import annotations
@@ -76,6 +77,9 @@ class ActorCriticLearner(Learner):
         self.center = torch.from_numpy((high + low) / 2)
         self.half_range = torch.from_numpy((high - low) / 2)
         self.noise_std = (config.action_noise * (high - low) / 2).astype(np.float64)
+        self._actor_noise = [None] * len(self.actor.layers)  # Dirac layers draw nothing
+        gradient = torch.zeros_like(self.actor.phi)
+        self._actor_gradient = gradient, self.actor.split(gradient)
 
     def _check_spaces(self, observation_space: gym.Space, action_space: gym.Space):
         """Set ``action_dim`` and return (obs_dim, 1): the critic gives one value per (s, a)."""
@@ -135,19 +139,37 @@ class ActorCriticLearner(Learner):
         return self.target.q(params, inputs, Noise.SAMPLE, None, noise.target)[..., 0]
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
-        """-mean_j Q_theta(s_j, pi(s_j)) per seed (S,) under the critic's held theta (autograd)."""
+        """-mean_j Q_theta(s_j, pi(s_j)) per seed (S,) under the critic's held theta.
+
+        Plain autograd: the reference for ``actor_gradient``, which the update uses.
+        """
         critic_params = self.online.cached_params()
         action = self.policy(self.actor, self.actor.params(), obs)
         inputs = torch.cat([obs, action], dim=-1)
         return -self.online.q(critic_params, inputs, Noise.HELD, None).mean(dim=(1, 2, 3))
 
+    @torch.no_grad()
+    def actor_gradient(self, obs: torch.Tensor) -> torch.Tensor:
+        """The gradient of ``actor_loss(obs).sum()`` in the actor's phi (S, P), by hand.
+
+        Back from the critic's held theta to its action input, through a = c + h tanh(y), then
+        the actor's own layers; the result is a buffer that the next call overwrites.
+        """
+        S, B = obs.shape[:2]
+        out, tape = self.actor.sample_forward(obs, self._actor_noise)
+        squashed = torch.tanh(out[:, :, 0])
+        action = torch.addcmul(self.center, self.half_range, squashed)
+        dq = obs.new_full((S, B, 1, 1), -1.0 / B)
+        _, d_inputs = self.online.held_input_gradient(torch.cat([obs, action], dim=-1), dq)
+        d_action = d_inputs[..., self.obs_dim :]
+        d_out = d_action.mul_(self.half_range).mul_(1 - squashed.square())
+        self.actor.sample_backward(tape, d_out.unsqueeze(2), 0.0, self._actor_gradient[1])
+        return self._actor_gradient[0]
+
     def _actor_step(self, obs: torch.Tensor) -> None:
         """Draw one theta ~ q_phi per seed, then one Adam step of the actor through it."""
         self.online.resample(torch.arange(self.num_seeds), self.generators)
-        with torch.enable_grad():
-            (self.actor.phi.grad,) = torch.autograd.grad(
-                self.actor_loss(obs).sum(), self.actor.phi
-            )
+        self.actor.phi.grad = self.actor_gradient(obs)
         optimizer_step(self.actor_optimizer, self.actor.phi)
         increment_version(self.actor.phi)
 

@@ -71,7 +71,9 @@ def build_parser() -> Parser:
         description="Train one algorithm on one env ID, several seeds in lockstep.",
     )
     parser.add_argument("algorithm", help=f"one of {', '.join(ALGORITHMS)}")
-    parser.add_argument("env_id", help="a registered discrete-action ID, e.g. ChainMDP-v0")
+    parser.add_argument(
+        "env_id", help="a registered ID, e.g. ChainMDP-v0 (or InvertedPendulum-v5 for ddpg*)"
+    )
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="K=V", help="env kwargs")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds, in lockstep")
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per seed")
@@ -117,6 +119,14 @@ def train(args: argparse.Namespace) -> None:
         raise UsageError(f"--set: {error}") from error
     env_kwargs = parse_assignments(args.env_kwargs, "--env-kwargs")
     envs = make_envs(args.env_id, env_kwargs, len(args.seeds))
+    continuous = isinstance(envs[0].action_space, gym.spaces.Box)
+    if ALGORITHMS[args.algorithm].actor_critic != continuous:
+        kind = "continuous" if continuous else "discrete"
+        allowed = [name for name, a in ALGORITHMS.items() if a.actor_critic == continuous]
+        raise UsageError(
+            f"{args.algorithm} cannot act in {args.env_id}, whose actions are {kind}; "
+            f"allowed: {', '.join(allowed)}"
+        )
     out = args.out or Path("results") / "ge-train" / f"{args.algorithm}-{args.env_id}"
     try:
         agent = make_agent(

@@ -303,11 +303,7 @@ class QNetwork(nn.Module):
         """
         params = self.cached_params()
         locs, scales = params[:2]
-        dout, layers = dq.flatten(-2), self.layers
-        if dout.shape[-1] < self.layers[-1].out_features:  # nothing reads the spare output
-            dout = torch.nn.functional.pad(
-                dout, (0, self.layers[-1].out_features - dout.shape[-1])
-            )
+        dout, layers = self._padded(dq.flatten(-2)), self.layers
         for i in reversed(range(len(layers))):
             saved, _ = tape[i]
             layer_grads = (grad.locs[i], grad.scales[i])
@@ -320,6 +316,33 @@ class QNetwork(nn.Module):
             self.add_neg_kl_gradient(params, d_neg_kl, grad)
         if self.scale_transform_derivative is not None:  # d sigma / d rho
             grad.scale_block.mul_(self.scale_transform_derivative(self._cache.raw.scale_block))
+
+    @torch.no_grad()
+    def held_input_gradient(
+        self, x: torch.Tensor, dq: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Q (S, B, K, A) of inputs x under the held theta, and d sum(dq Q) / dx (S, B, in).
+
+        The gradient an actor needs through a sampled critic: the held theta is one plain
+        network (``held_weights``), so the pass is x W + b per layer and the way back dout W^T.
+        """
+        locs, scales = self.cached_params()[:2]
+        weights = [layer.held_weights(locs[i], scales[i]) for i, layer in enumerate(self.layers)]
+        outputs, last = [], len(weights) - 1
+        for i, (weight, bias) in enumerate(weights):
+            x = torch.baddbmm(bias, x, weight)
+            outputs.append(x.relu_() if i < last else x)
+        dout = self._padded(dq.flatten(-2))
+        for i in reversed(range(len(weights))):
+            dx = torch.bmm(dout, weights[i][0].transpose(1, 2))
+            if i > 0:
+                dout = torch.ops.aten.threshold_backward(dx, outputs[i - 1], 0.0)
+        return self._outputs(x), dx
+
+    def _padded(self, dout: torch.Tensor) -> torch.Tensor:
+        """dL/d(last layer's outputs), zero for the spare output nothing reads."""
+        spare = self.layers[-1].out_features - dout.shape[-1]
+        return torch.nn.functional.pad(dout, (0, spare)) if spare else dout
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw a new held theta for the seeds whose index is in ``seeds``."""

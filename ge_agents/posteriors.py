@@ -146,6 +146,10 @@ class DiracLinear(nn.Module):
         _linear_backward(x, dout, grad_loc["weight"], grad_loc["bias"])
         return torch.bmm(dout, loc["weight"].transpose(1, 2)) if input_grad else None
 
+    def held_weights(self, loc: Params, scale: Params) -> tuple[torch.Tensor, torch.Tensor]:
+        """The held theta as (W, b): the ``HELD`` pass is x W + b."""
+        return loc["weight"], loc["bias"]
+
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Nothing to draw: theta = phi."""
 
@@ -263,12 +267,19 @@ class GaussianLinear(DiracLinear):
         dx = torch.bmm(u, weight_variance.transpose(1, 2)).mul_(x)
         return torch.baddbmm(dx, dout, loc["weight_mu"].transpose(1, 2))
 
+    def held_weights(self, loc: Params, scale: Params) -> tuple[torch.Tensor, torch.Tensor]:
+        """The held theta as (W, b) = (mu_W + sigma_W eps_W, mu_b + sigma_b eps_b)."""
+        return (
+            torch.addcmul(loc["weight_mu"], scale["weight_sigma"], self.weight_eps),
+            torch.addcmul(loc["bias_mu"], scale["bias_sigma"], self.bias_eps),
+        )
+
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw a new held theta for the seeds whose index is in ``seeds``."""
         for s in seeds.tolist():
-            self.weight_eps[s] = torch.randn(self.weight_eps.shape[1:], generator=generators[s])
-            self.bias_eps[s] = torch.randn(self.bias_eps.shape[1:], generator=generators[s])
+            self.weight_eps[s].normal_(generator=generators[s])
+            self.bias_eps[s].normal_(generator=generators[s])
 
     @staticmethod
     def entropy(scales: torch.Tensor) -> torch.Tensor:
@@ -355,8 +366,18 @@ class FactorizedLinear(DiracLinear):
         dx = torch.bmm(g, scale["weight_sigma"].transpose(1, 2)).mul_(f_in)
         return torch.baddbmm(dx, dout, loc["weight_mu"].transpose(1, 2))
 
+    def held_weights(self, loc: Params, scale: Params) -> tuple[torch.Tensor, torch.Tensor]:
+        """The held theta as (W, b) = (mu_W + sigma_W f_in^T f_out, mu_b + sigma_b f_out)."""
+        f = _signed_sqrt(self.held_eps)
+        f_in, f_out = f[..., : self.in_features], f[..., self.in_features :]
+        noise = torch.bmm(f_in.transpose(1, 2), f_out)
+        return (
+            torch.addcmul(loc["weight_mu"], scale["weight_sigma"], noise),
+            torch.addcmul(loc["bias_mu"], scale["bias_sigma"], f_out),
+        )
+
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw new held noise for the seeds whose index is in ``seeds``."""
         for s in seeds.tolist():
-            self.held_eps[s] = torch.randn(self.held_eps.shape[1:], generator=generators[s])
+            self.held_eps[s].normal_(generator=generators[s])

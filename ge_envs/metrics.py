@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 # Figures 3a-c: episode length on CartPole, goal reached on MountainCar, minus the length on
-# Acrobot; the return everywhere else (the chain's Figure 2 plots the return).
+# Acrobot; Figure 4c-d: episode length on the sparse pendulums; the return everywhere else (the
+# chain's Figure 2 and the dense pendulums' Figure 4a-b plot the return).
 PAPER_METRICS = {
     "SparseCartPole-v0": "length",
     "SparseMountainCar-v0": "goal_reached",
     "SparseAcrobot-v0": "minus_length",
+    "SparseInvertedPendulum-v0": "length",
+    "SparseInvertedDoublePendulum-v0": "length",
 }
 
 

@@ -120,3 +120,20 @@ def test_visits_protocol_plots_figure_2d(tmp_path):
         "visits.pdf",
         "visits.png",
     ]
+
+
+def test_figure_4c_quick_writes_results_and_draws_the_episode_length_curves(tmp_path, capsys):
+    name = "fig4c-sparse-invertedpendulum"
+    argv = ["run", name, "--scale", "quick", "--out", str(tmp_path), "--no-progress"]
+    assert main([*argv, "--jobs", "2"]) == 0
+    folder = tmp_path / name
+    frame = load_results(folder)
+    assert sorted(frame["agent"].unique()) == ["ddpg", "ddpg-ge", "ddpg-noisynet"]
+    train = frame[frame["phase"] == "train"]
+    assert (train["metric"] == train["length"]).all()  # the sparse pendulum's paper metric
+    assert main(["plot", str(folder)]) == 0
+    assert (folder / "curves.png").stat().st_size > 1000
+    ax = plots.curves(train, window=3, episodes_per_iteration=3, ax=None)
+    assert ax.get_ylabel() == "episode length (window 3)"
+    assert [line.get_label() for line in ax.get_lines()] == ["ddpg", "ddpg-ge", "ddpg-noisynet"]
+    ax.figure.clf()

@@ -30,6 +30,10 @@ def test_the_paper_figures_are_all_shipped():
         "fig3b-sparse-mountaincar",
         "fig3c-sparse-acrobot",
         "fig3d-mountaincar-visits",
+        "fig4a-invertedpendulum",
+        "fig4b-inverteddoublependulum",
+        "fig4c-sparse-invertedpendulum",
+        "fig4d-sparse-inverteddoublependulum",
     ]
 
 
@@ -70,6 +74,18 @@ MALFORMED = [
         "agents.dqn.algorithm: unknown algorithm 'c52'; allowed",
     ),
     ("unknown env", TINY.replace("ChainMDP-v0", "Chain-v9"), "env.id: unknown env ID 'Chain-v9'"),
+    (
+        "continuous-action algorithm on a discrete env",
+        TINY.replace("algorithm: dqn", "algorithm: ddpg"),
+        "agents.dqn.algorithm: 'ddpg' cannot act in ChainMDP-v0, whose actions are discrete; "
+        r"allowed: \['dqn'",
+    ),
+    (
+        "discrete-action algorithm on a continuous env",
+        TINY.replace("ChainMDP-v0, kwargs: {n: 5}", "InvertedPendulum-v5"),
+        "agents.ge.algorithm: 'ge' cannot act in InvertedPendulum-v5, whose actions are "
+        r"continuous; allowed: \['ddpg'",
+    ),
     (
         "empty agents",
         TINY.split("agents:")[0] + "agents: {}\nseeds: 3\nbudget: {iterations: 2}\n",

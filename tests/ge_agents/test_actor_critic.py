@@ -11,6 +11,7 @@ from ge_agents.posteriors import Noise
 from ge_agents.returns import ge_loss
 
 ACTOR_CRITICS = ("ddpg", "ddpg-noisynet", "ddpg-ge")
+NOISES = ("independent", "factorized")
 BOX = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
 ACTIONS = gym.spaces.Box(np.array([-2.0, 0.0], np.float32), np.array([1.0, 3.0], np.float32))
 
@@ -182,3 +183,15 @@ def test_spaces_that_do_not_fit_are_refused_with_the_argument_named():
         make_agent("ddpg-ge", BOX, gym.spaces.Box(-np.inf, np.inf, (1,)))
     with pytest.raises(ValueError, match="action_space must be gymnasium.spaces.Discrete"):
         make_agent("ge", BOX, ACTIONS)
+
+
+@pytest.mark.parametrize(
+    "algorithm, noise",
+    [("ddpg", "independent"), *(("ddpg-noisynet", n) for n in NOISES), ("ddpg-ge", "independent")],
+)
+def test_hand_derived_actor_gradient_matches_autograd_through_the_held_critic(algorithm, noise):
+    agent = agent_for(algorithm, seed=[0, 1], noise=noise)
+    agent.online.resample(torch.arange(2), agent.generators)
+    obs = torch.rand(2, 16, 3) * 4 - 2
+    (expected,) = torch.autograd.grad(agent.actor_loss(obs).sum(), agent.actor.phi)
+    torch.testing.assert_close(agent.actor_gradient(obs), expected, rtol=1e-4, atol=1e-7)

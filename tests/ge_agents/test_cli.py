@@ -49,6 +49,8 @@ def test_ge_train_on_the_chain_writes_csvs_agents_and_a_summary_per_seed(tmp_pat
         (["ge", "ChainMDP-v0", "--episodes", "0"], "--episodes must be >= 1"),
         (["ge", "ChainMDP-v0", "--seeds", "x"], "argument --seeds: invalid int value"),
         (["ge"], "the following arguments are required: env_id"),
+        (["ddpg", "CartPole-v1"], "ddpg cannot act in CartPole-v1, whose actions are discrete"),
+        (["ge", "InvertedPendulum-v5"], "allowed: ddpg, ddpg-noisynet, ddpg-ge"),
     ],
 )
 def test_bad_arguments_exit_non_zero_with_one_line_and_no_traceback(argv, message, tmp_path):
@@ -92,3 +94,16 @@ def test_ge_train_runs_discrete_tasks_and_writes_their_paper_metric(env_id, metr
     assert len(rows) == 2
     for row in rows:
         assert float(row["metric"]) == metric(row)
+
+
+@pytest.mark.parametrize("algorithm", ["ddpg", "ddpg-noisynet", "ddpg-ge"])
+def test_ge_train_runs_the_ddpg_family_on_a_continuous_task(algorithm, tmp_path, capsys):
+    argv = [algorithm, "SparseInvertedPendulum-v0", "--seeds", "0", "1", "--episodes", "3"]
+    argv += ["--set", "learning_starts=10", "--out", str(tmp_path), "--no-progress"]
+    assert main(argv) == 0
+    for seed in (0, 1):
+        with open(tmp_path / f"seed-{seed}.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert [float(r["metric"]) for r in rows] == [float(r["length"]) for r in rows]
+        assert (tmp_path / f"seed-{seed}.pt").exists()
+    assert capsys.readouterr().out.count("seed ") == 2

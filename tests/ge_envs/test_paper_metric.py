@@ -11,7 +11,9 @@ from ge_envs import paper_metric
         ("SparseMountainCar-v0", 1.0),
         ("SparseAcrobot-v0", -120.0),
         ("ge_envs:SparseAcrobot-v0", -120.0),
-        ("SparseInvertedPendulum-v0", 10.5),
+        ("SparseInvertedPendulum-v0", 120.0),
+        ("SparseInvertedDoublePendulum-v0", 120.0),
+        ("InvertedPendulum-v5", 10.5),
     ],
 )
 def test_paper_metric_of_each_task(env_id, expected):
