@@ -48,6 +48,7 @@ CANDIDATES = {
         {**PAPER_GE, "prior_scale": 3.0, "resample": "episode"},
     ),
     "ge prior 3, sigma 0.01": ("ge", {**PAPER_GE, "prior_scale": 3.0, "sigma": 0.01}),
+    "ge prior 3, sigma 0.001": ("ge", {**PAPER_GE, "prior_scale": 3.0, "sigma": 0.001}),
     "ge prior 3, no target noise": (
         "ge",
         {**PAPER_GE, "prior_scale": 3.0, "target_noise": False},
@@ -78,16 +79,16 @@ def mean_sigma(agent) -> float | None:
     return float(scale.mean()) if scale.numel() and agent.algorithm.name == "ge" else None
 
 
-def run(task: str, label: str) -> dict:
+def run(task: str, label: str, num_seeds: int = 3) -> dict:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
     algorithm, config = CANDIDATES[label]
     if task.startswith("ChainMDP"):
         n = int(task.split("n=")[1])
-        seeds, make = chain_seeds(n), lambda: gym.make("ChainMDP-v0", n=n)
+        seeds, make = chain_seeds(n, num_seeds), lambda: gym.make("ChainMDP-v0", n=n)
     else:
-        seeds, make = [0, 1, 2], lambda: gym.make(task)
+        seeds, make = list(range(num_seeds)), lambda: gym.make(task)
     envs, eval_envs = [make() for _ in seeds], [make() for _ in seeds]
     agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, config, seeds)
     metrics = {s: [] for s in seeds}
@@ -146,7 +147,7 @@ def table(path: Path) -> str:
                 continue
             cell = f"{np.mean(r['final_metric']):.3g}"
             if "greedy_optimal" in r:
-                cell = f"{r['greedy_optimal']}/3 ({cell})"
+                cell = f"{r['greedy_optimal']}/{len(r['seeds'])} ({cell})"
             if r["mean_sigma"] is not None:
                 cell += f" σ {r['mean_sigma']:.2g}"
             cells.append(cell)
@@ -161,6 +162,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--only", nargs="*", default=None, help="labels to run (default: all)")
     parser.add_argument("--tasks", nargs="*", default=None, help="tasks to run (default: all)")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per row, in lockstep")
     args = parser.parse_args()
     if args.table:
         print(table(args.out))
@@ -173,7 +175,7 @@ def main() -> None:
     tasks = args.tasks or list(SPARSE_TASKS) + [f"ChainMDP-v0 n={n}" for n in CHAINS]
     labels = args.only or list(CANDIDATES)
     todo = [
-        (t, lab)
+        (t, lab, args.seeds)
         for t in tasks
         for lab in labels
         if (t, lab) not in done and not (t.startswith("Chain") and CANDIDATES[lab][0] != "ge")
