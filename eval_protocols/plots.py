@@ -137,6 +137,52 @@ def trajectories(frame: pd.DataFrame, iteration: int, ax=None):
     return ax
 
 
+def final_by_run(frame: pd.DataFrame, window: int) -> dict[str, np.ndarray]:
+    """Each run label's final windowed training metric, one value per seed (Figure 5's points)."""
+    train = frame[frame["phase"] == "train"]
+    finals = {}
+    for label, rows in train.groupby("agent", sort=True):
+        per_seed = [r.sort_values("episode")["metric"].to_numpy() for _, r in rows.groupby("seed")]
+        finals[label] = np.array([values[-window:].mean() for values in per_seed])
+    return finals
+
+
+def sensitivity(
+    finals: dict[str, np.ndarray], points: dict[str, dict], x: str, line=None, ax=None
+):
+    """Final windowed metric against grid axis ``x``, one line per value of axis ``line``.
+
+    ``points`` maps each run label to its grid point ({axis: value}); ``finals`` gives each
+    label's per-seed final metrics. Mean over seeds with a 95% bootstrap CI band (Figure 5).
+    A positive axis spanning more than a factor of 100 (sigma) is drawn on a log scale.
+    """
+    ax = ax or plt.gca()
+    xs = sorted({p[x] for p in points.values()})
+    lines = sorted({p[line] for p in points.values()}) if line else [None]
+    colours = sns.color_palette("viridis", len(lines))
+    for colour, value in zip(colours, lines, strict=True):
+        labels = {p[x]: label for label, p in points.items() if line is None or p[line] == value}
+        present = [v for v in xs if v in labels and labels[v] in finals]
+        if not present:
+            continue
+        stats = [_mean_ci(finals[labels[v]]) for v in present]
+        mean, low, high = (np.array(column) for column in zip(*stats, strict=True))
+        name = "" if line is None else f"{line} = {value:g}"
+        ax.plot(present, mean, marker="o", color=colour, label=name)
+        ax.fill_between(present, low, high, color=colour, alpha=0.2, linewidth=0)
+    if min(xs) > 0 and max(xs) / min(xs) > 100:
+        ax.set_xscale("log")
+    ax.set_xlabel(x)
+    if line is not None:
+        ax.legend(frameon=False)
+    return ax
+
+
+def _mean_ci(values: np.ndarray) -> tuple[float, float, float]:
+    mean, low, high = mean_with_ci(np.asarray(values, dtype=np.float64)[:, None])
+    return float(mean[0]), float(low[0]), float(high[0])
+
+
 def save(fig, path: Path) -> list[Path]:
     """Write ``fig`` as PNG and PDF next to each other; return both paths."""
     paths = [path.with_suffix(".png"), path.with_suffix(".pdf")]
@@ -176,4 +222,31 @@ def plot_folder(folder: Path, protocol) -> list[Path]:
         for ax, iteration in zip(axes[0], chosen, strict=True):
             trajectories(paths, iteration, ax=ax)
         written += save(fig, folder / "trajectories")
+    for label, axes_values in protocol.grid.items():
+        written += _sensitivity_figure(folder, protocol, frame, label, list(axes_values))
     return written
+
+
+def _sensitivity_figure(folder: Path, protocol, frame: pd.DataFrame, label: str, axes) -> list:
+    """Figure 5 for one grid agent: each axis against the final metric, a line per other value."""
+    if len(axes) not in (1, 2):
+        return []  # a figure of three or more axes would need a choice of slices
+    points = {run.label: _point(run.config, axes) for run in protocol.runs() if run.agent == label}
+    finals = final_by_run(frame, protocol.metrics.window)
+    pairs = [(axes[0], None)] if len(axes) == 1 else [(axes[0], axes[1]), (axes[1], axes[0])]
+    fig, panels = plt.subplots(
+        1, len(pairs), figsize=(5.5 * len(pairs), 4), squeeze=False, layout="constrained"
+    )
+    for ax, (x, line) in zip(panels[0], pairs, strict=True):
+        sensitivity(finals, points, x, line, ax=ax)
+        ax.set_ylabel(f"final {metric_label(protocol.env_id, protocol.metrics.window)}")
+    seeds = len(protocol.seeds)
+    fig.suptitle(
+        f"{protocol.description or protocol.name}: {label}, final metric per grid point "
+        f"(mean of {seeds} seeds, 95% bootstrap CI)"
+    )
+    return save(fig, folder / f"sensitivity-{label}")
+
+
+def _point(config: dict, axes) -> dict:
+    return {axis: config[axis] for axis in axes}

@@ -137,3 +137,29 @@ def test_figure_4c_quick_writes_results_and_draws_the_episode_length_curves(tmp_
     assert ax.get_ylabel() == "episode length (window 3)"
     assert [line.get_label() for line in ax.get_lines()] == ["ddpg", "ddpg-ge", "ddpg-noisynet"]
     ax.figure.clf()
+
+
+def test_figure_5_quick_draws_both_sensitivity_panels_from_the_grid(tmp_path):
+    name = "fig5-ge-hparams-sparse-cartpole"
+    protocol = spec.load(name, "quick")
+    run_protocol(protocol, tmp_path, jobs=2, progress=False)
+    folder = tmp_path / name
+    assert main(["plot", str(folder)]) == 0
+    assert (folder / "sensitivity-ge.png").stat().st_size > 1000
+    frame = load_results(folder)
+    finals = plots.final_by_run(frame, window=3)
+    points = {
+        run.label: {"rho": run.config["rho"], "sigma": run.config["sigma"]}
+        for run in protocol.runs()
+    }
+    assert sorted(finals) == sorted(points) and len(points) == 4
+    for x, line in (("rho", "sigma"), ("sigma", "rho")):
+        ax = plots.sensitivity(finals, points, x, line, ax=None)
+        assert ax.get_xlabel() == x and len(ax.get_lines()) == 2 and len(bands(ax)) == 2
+        for drawn in ax.get_lines():  # each point is the mean of its runs' final metrics
+            value = float(drawn.get_label().split(" = ")[1])
+            labels = {p[x]: label for label, p in points.items() if p[line] == value}
+            expected = [finals[labels[v]].mean() for v in sorted(labels)]
+            assert list(drawn.get_xdata()) == sorted(labels)
+            assert list(drawn.get_ydata()) == pytest.approx(expected)
+        ax.figure.clf()

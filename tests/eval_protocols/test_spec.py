@@ -34,6 +34,7 @@ def test_the_paper_figures_are_all_shipped():
         "fig4b-inverteddoublependulum",
         "fig4c-sparse-invertedpendulum",
         "fig4d-sparse-inverteddoublependulum",
+        "fig5-ge-hparams-sparse-cartpole",
     ]
 
 
