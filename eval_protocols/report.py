@@ -1,4 +1,5 @@
-"""``ge-eval report``: a markdown table per results folder, lucky starts listed apart."""
+"""``ge-eval report``: a markdown table of all runs per results folder, then one without the
+runs whose untrained greedy policy already solves the chain (lucky starts)."""
 
 from __future__ import annotations
 
@@ -60,7 +61,7 @@ def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
     matrices = score_matrices([train], window)
     aggregates = aggregate_scores(matrices) if matrices else {}
     lines = [
-        "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI] "
+        "| agent | runs | final windowed metric, mean [95% CI] | IQM [95% CI] "
         "| episodes to solve, median (solved/runs) | final greedy eval metric, mean [95% CI] |",
         "|---|---|---|---|---|---|",
     ]
@@ -113,15 +114,23 @@ def report(folder: Path, protocol) -> str:
     for agent, rows in train.groupby("agent"):
         finished = rows["seed"].nunique()
         lucky_runs = sum((agent, s) in lucky for s in rows["seed"].unique())
-        counts[agent] = f"{finished}/{finished + failed.get(agent, 0)} ({lucky_runs})"
-    if (~is_lucky).any():
-        lines += _table(frame[~is_lucky], protocol, counts)
+        started = finished + failed.get(agent, 0)
+        counts[agent] = f"{finished} of {started} finished, {lucky_runs} lucky"
+    lines += [
+        f"All finished runs ({train.groupby(['agent', 'seed']).ngroups}), as the curves show "
+        "them; `runs`: the runs each row's numbers cover.",
+        "",
+        *_table(frame, protocol, counts),
+    ]
     if is_lucky.any():
+        plain = frame[~is_lucky]
+        covered = plain[plain["phase"] == "train"].groupby(["agent", "seed"]).ngroups
         lines += [
             "",
-            "Lucky starts, apart: runs whose untrained greedy policy already reaches sN.",
+            f"Without the lucky starts ({covered} runs): runs whose untrained greedy policy does "
+            "not already reach sN.",
             "",
-            *_table(frame[is_lucky], protocol, {}),
+            *(_table(plain, protocol, {}) if covered else ["(none)"]),
         ]
     if failed:
         lines += [

@@ -1,4 +1,5 @@
 import matplotlib.collections
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -88,21 +89,45 @@ def test_report_has_a_row_per_agent_and_lists_lucky_starts_apart(chain_results, 
     assert main(["report", str(chain_results)]) == 0
     text = capsys.readouterr().out
     assert text.startswith("# fig2b-chain-n50")
-    assert (
-        "| agent | runs finished (lucky) | final windowed metric, mean [95% CI] | IQM [95% CI]"
-        in text
-    )
-    import json
-
-    lucky = {
-        p.parent.name
-        for p in chain_results.glob("runs/*/*.json")
-        if json.loads(p.read_text())["initial_greedy_reaches"]
-    }
-    if lucky:
-        assert "Lucky starts, apart" in text
+    assert "| agent | runs | final windowed metric, mean [95% CI] | IQM [95% CI]" in text
     for agent in ("bdqn", "dqn", "ge", "noisynet"):
         assert f"| {agent} |" in text
+
+
+def _row(text: str, table: int, agent: str) -> list[str]:
+    section = text.split("\n\n")[3 + 2 * table]
+    line = next(li for li in section.splitlines() if li.startswith(f"| {agent} |"))
+    return [cell.strip() for cell in line.strip("|").split("|")]
+
+
+def test_report_covers_all_runs_first_then_the_runs_without_a_lucky_start(
+    chain_results, tmp_path, capsys
+):
+    import json
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(chain_results, folder)
+    for path in folder.glob("runs/*/seed-*.json"):  # ge's seed 0 alone starts lucky
+        summary = json.loads(path.read_text())
+        summary["initial_greedy_reaches"] = path.parent.name == "ge" and path.stem == "seed-0"
+        path.write_text(json.dumps(summary))
+    assert main(["report", str(folder)]) == 0
+    text = capsys.readouterr().out
+    assert "All finished runs (8)" in text and "Without the lucky starts (7 runs)" in text
+    frame = load_results(folder)
+    train = frame[(frame["phase"] == "train") & (frame["agent"] == "ge")]
+    finals = {
+        seed: run.sort_values("episode")["metric"].to_numpy()[-5:].mean()
+        for seed, run in train.groupby("seed")
+    }
+    everything, plain = _row(text, 0, "ge"), _row(text, 1, "ge")
+    assert everything[1] == "2 of 2 finished, 1 lucky" and plain[1] == "1"
+    assert float(everything[2].split()[0]) == pytest.approx(
+        np.mean(list(finals.values())), abs=1e-3
+    )
+    assert float(plain[2].split()[0]) == pytest.approx(finals[1], abs=1e-3)
+    assert _row(text, 1, "dqn")[1] == "2"
 
 
 def test_report_of_a_folder_without_results_is_a_one_line_error(tmp_path, capsys):
