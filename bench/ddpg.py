@@ -4,8 +4,8 @@
     python bench/ddpg.py [--steps N] [--seeds 1 8]
 
 Every agent trains on InvertedPendulum-v5 with 2 x 100 ReLU MLPs for actor and critic, batch 64,
-one gradient step per env step, actor lr 1e-4, critic lr 1e-3, tau 0.001 and Gaussian action
-noise of std 0.1 for ``ddpg``. Ours run with 1 and 8 seeds in lockstep. Timing starts after the
+one gradient step per env step, Adam at 1e-3 for actor and critic, tau 0.005 and Gaussian
+action noise of std 0.1 for ``ddpg``. Ours run with 1 and 8 seeds in lockstep. Timing starts after the
 ``learning_starts`` = 500 warm-up steps, so every measured step includes a gradient step. One
 torch thread, denormals flushed.
 
@@ -40,11 +40,11 @@ def sb3_ddpg_rate(steps: int) -> float:
     model = DDPG(
         "MlpPolicy",
         env,
-        learning_rate=1e-3,  # SB3 takes one step size; ours differ (actor 1e-4), cost does not
+        learning_rate=1e-3,
         buffer_size=100_000,
         learning_starts=WARMUP,
         batch_size=BATCH,
-        tau=0.001,
+        tau=0.005,
         train_freq=1,
         gradient_steps=1,
         action_noise=noise,

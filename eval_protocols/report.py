@@ -1,5 +1,8 @@
-"""``ge-eval report``: a markdown table of all runs per results folder, then one without the
-runs whose untrained greedy policy already solves the chain (lucky starts)."""
+"""``ge-eval report``: markdown tables of a results folder's runs.
+
+The first table covers every run; a second one leaves out the runs whose untrained greedy policy
+already solves the chain (lucky starts).
+"""
 
 from __future__ import annotations
 

@@ -33,8 +33,8 @@ write_results = write_results_csv
 
 
 def run_dir(out: Path, protocol, run) -> Path:
-    """``OUT/<protocol>/runs/<label>``."""
-    return Path(out) / protocol.name / "runs" / run.label
+    """``OUT/<protocol>/runs/<label>`` (``OUT/<protocol>/tuning/runs/<label>`` when tuning)."""
+    return Path(out) / protocol.folder / "runs" / run.label
 
 
 def write_text_atomic(path: Path, text: str) -> None:

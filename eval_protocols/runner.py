@@ -26,6 +26,7 @@ instead of idling at the end of each protocol. The order changes no file.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import importlib
 import json
 import math
@@ -49,6 +50,7 @@ import ge_envs
 from eval_protocols.results import run_dir, write_csv_atomic, write_results, write_text_atomic
 from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
+from eval_protocols.tuning import select
 from ge_agents import make_agent
 from ge_agents.training import Episode, result_row, train_lockstep
 from ge_envs.chain_mdp import episode_length
@@ -446,10 +448,13 @@ def run_protocols(
     """Run every unfinished job of several protocols on one pool, longest expected job first.
 
     Each protocol writes its files exactly as it would alone. Nothing runs if two protocols share
-    a name or an ``out`` folder holds a different version of one (``ValueError``).
+    a name or an ``out`` folder holds a different version of one (``ValueError``). Protocols
+    with a ``tune`` section first run their tuning sweeps (all on one pool), then each tuned
+    agent is evaluated at its chosen point (``eval_protocols.tuning``).
 
     Returns:
-        {protocol name: {"<label>/seed-<s>": status}}, in the order of ``protocols``.
+        {protocol name: {"<label>/seed-<s>": status}} (tuning runs as ``tuning/<label>/...``),
+        in the order of ``protocols``.
     """
     names = [p.name for p in protocols]
     repeated = sorted({n for n in names if names.count(n) > 1})
@@ -457,9 +462,54 @@ def run_protocols(
         raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
     for protocol in protocols:
         write_protocol(protocol, out)
+    options = (out, jobs, executor, address, progress, record_wall_time)
+    results: dict[str, dict[str, str]] = {name: {} for name in names}
+    tuning = [p.tuning() for p in protocols if p.tune]
+    if tuning:
+        for name, statuses in _run_jobs(tuning, *options).items():
+            results[name].update({f"tuning/{key}": status for key, status in statuses.items()})
+    evaluation = []
+    for protocol in protocols:
+        if protocol.tune:
+            protocol = _chosen_evaluation(protocol, out, results[protocol.name])
+        if protocol.agents:
+            evaluation.append(protocol)
+    for name, statuses in _run_jobs(evaluation, *options).items():
+        results[name].update(statuses)
+    return results
+
+
+def _chosen_evaluation(protocol: Protocol, out: Path, statuses: dict[str, str]) -> Protocol:
+    """The protocol at its tuned agents' chosen points, less those whose tuning all failed."""
+    chosen = select(protocol, out)
+    evaluation = protocol.evaluation(chosen)
+    for label in set(protocol.tune.grid) - set(chosen):
+        statuses[f"{label}/*"] = "not run: none of its tuning runs finished"
+    agents = {
+        k: v for k, v in evaluation.agents.items() if k not in protocol.tune.grid or k in chosen
+    }
+    return dataclasses.replace(evaluation, agents=agents)
+
+
+def _run_jobs(
+    protocols: Sequence[Protocol],
+    out: Path,
+    jobs: int,
+    executor: str,
+    address: str | None,
+    progress: bool,
+    record_wall_time: bool,
+) -> dict[str, dict[str, str]]:
+    """Run every unfinished job of ``protocols`` on one pool, longest first; their statuses."""
     todo = schedule(j for p in protocols for j in plan(p, out, record_wall_time))
-    desc = f"{names[0]} runs" if len(names) == 1 else f"runs of {len(names)} protocols"
-    bar = tqdm(total=sum(len(j.seeds) for j in todo), desc=desc, unit="run", disable=not progress)
+    phase = " tuning" if protocols and protocols[0].phase else ""
+    names = [p.name for p in protocols]
+    desc = (
+        f"{names[0]}{phase} runs" if len(names) == 1 else f"{phase} runs of {len(names)} protocols"
+    )
+    bar = tqdm(
+        total=sum(len(j.seeds) for j in todo), desc=desc.strip(), unit="run", disable=not progress
+    )
     total_episodes = sum(len(j.seeds) * j.protocol.budget.episodes for j in todo)
     episodes = tqdm(total=total_episodes, desc="episodes", unit="ep", disable=not progress)
     results: dict[str, dict[str, str]] = {name: {} for name in names}
@@ -469,13 +519,13 @@ def run_protocols(
             results[job.protocol.name][f"{job.run.label}/seed-{seed}"] = status
         bar.update(len(statuses))
 
-    if executor == "ray":
+    if todo and executor == "ray":
         _run_ray(todo, collect, address)
-    elif jobs <= 1:
+    elif todo and jobs <= 1:
         _worker_init()
         for job in todo:
             collect(job, execute(job, _BarQueue(episodes)))
-    else:
+    elif todo:
         _run_pool(todo, collect, jobs, episodes)
     bar.close()
     episodes.close()

@@ -8,6 +8,7 @@ path and what is allowed. ``yaml.safe_load`` only.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib
 import itertools
 import re
@@ -23,13 +24,26 @@ import ge_envs
 from ge_agents import ALGORITHMS, LearnerConfig
 
 NAME_PATTERN = re.compile(r"^[a-z0-9-]+$")
-TOP_KEYS = ("name", "description", "env", "agents", "seeds", "budget", "metrics", "grid", "scales")
+TOP_KEYS = (
+    "name",
+    "description",
+    "env",
+    "agents",
+    "seeds",
+    "budget",
+    "metrics",
+    "grid",
+    "tune",
+    "scales",
+)
 REQUIRED_KEYS = ("name", "env", "agents", "seeds", "budget")
 ENV_KEYS = ("id", "kwargs")
 AGENT_KEYS = ("algorithm", "config")
 BUDGET_KEYS = ("iterations", "episodes_per_iteration", "eval_episodes")
 METRICS_KEYS = ("window", "state_visits", "trajectories")
 TRAJECTORY_KEYS = ("iterations",)
+TUNE_KEYS = ("seeds", "grid", "select")
+SELECT_RULES = ("highest-final-mean", "highest-final-median")
 
 
 class ProtocolError(ValueError):
@@ -68,6 +82,21 @@ class Metrics:
 
 
 @dataclass(frozen=True)
+class Tune:
+    """Tune, then evaluate: each grid agent's point is chosen on seeds never reported.
+
+    ``ge-eval run`` trains every point of ``grid`` on ``seeds`` (disjoint from the protocol's),
+    picks per agent the point whose final windowed training metric has the highest mean (or
+    median, ``select``) over those seeds, ties to the first in grid order, then trains the
+    protocol's seeds at that point only.
+    """
+
+    seeds: tuple[int, ...]
+    grid: dict[str, dict[str, list]]
+    select: str = "highest-final-mean"
+
+
+@dataclass(frozen=True)
 class Run:
     """One (agent, grid point) of a protocol; its seeds run in lockstep batches."""
 
@@ -92,6 +121,32 @@ class Protocol:
     metrics: Metrics
     grid: dict[str, dict[str, list]]
     source: dict[str, Any]  # the resolved mapping, written as protocol.yaml
+    tune: Tune | None = None
+    phase: str = ""
+    """"" for the protocol itself, "tuning" for its tuning sweep (``tuning()``)."""
+
+    @property
+    def folder(self) -> str:
+        """Where its runs live under ``OUT``: ``<name>``, or ``<name>/tuning`` when tuning."""
+        return f"{self.name}/{self.phase}" if self.phase else self.name
+
+    def tuning(self) -> Protocol:
+        """The tuning sweep: the tuned agents on the tuning seeds, over the tuning grid."""
+        return dataclasses.replace(
+            self,
+            agents={label: self.agents[label] for label in self.tune.grid},
+            seeds=self.tune.seeds,
+            grid=self.tune.grid,
+            tune=None,
+            phase="tuning",
+        )
+
+    def evaluation(self, chosen: dict[str, dict[str, Any]]) -> Protocol:
+        """The protocol with each tuned agent's config set to its chosen grid point."""
+        agents = dict(self.agents)
+        for label, point in chosen.items():
+            agents[label] = AgentSpec(agents[label].algorithm, {**agents[label].config, **point})
+        return dataclasses.replace(self, agents=agents, tune=None)
 
     def runs(self) -> list[Run]:
         """Every (agent, grid point), in file order; a grid agent has one run per point."""
@@ -219,16 +274,42 @@ def _check_action_kind(source: str, label: str, algorithm: str, env_id: str, spa
         )
 
 
-def _check_seeds(source: str, value: Any) -> tuple[int, ...]:
+def _check_seeds(source: str, value: Any, path: str = "seeds") -> tuple[int, ...]:
     if isinstance(value, int) and not isinstance(value, bool):
-        return tuple(range(_check_int(source, "seeds", value, 1)))
+        return tuple(range(_check_int(source, path, value, 1)))
     if not isinstance(value, list) or not value:
-        _fail(source, "seeds", f"must be a count >= 1 or a non-empty list of seeds, got {value!r}")
+        _fail(source, path, f"must be a count >= 1 or a non-empty list of seeds, got {value!r}")
     for i, seed in enumerate(value):
-        _check_int(source, f"seeds[{i}]", seed, 0)
+        _check_int(source, f"{path}[{i}]", seed, 0)
     if len(set(value)) != len(value):
-        _fail(source, "seeds", f"must not repeat a seed, got {value!r}")
+        _fail(source, path, f"must not repeat a seed, got {value!r}")
     return tuple(value)
+
+
+def _check_tune(
+    source: str, value: Any, agents: dict[str, AgentSpec], seeds: tuple[int, ...], grid: dict
+) -> Tune | None:
+    if value is None:
+        return None
+    value = _check_keys(source, "tune", value, TUNE_KEYS, required=("seeds", "grid"))
+    tune_seeds = _check_seeds(source, value["seeds"], "tune.seeds")
+    shared = sorted(set(tune_seeds) & set(seeds))
+    if shared:
+        _fail(source, "tune.seeds", f"must be disjoint from seeds; both have {shared}")
+    if not value["grid"]:
+        _fail(source, "tune.grid", "must map at least one agent label to its grid")
+    tune_grid = _check_grid(source, value["grid"], agents, "tune.grid")
+    for label in tune_grid:
+        if label in grid:
+            _fail(
+                source,
+                f"tune.grid.{label}",
+                "this agent also has a grid; a tuned agent is evaluated at its chosen point only",
+            )
+    select = value.get("select", "highest-final-mean")
+    if select not in SELECT_RULES:
+        _fail(source, "tune.select", f"unknown rule {select!r}; allowed: {list(SELECT_RULES)}")
+    return Tune(tune_seeds, tune_grid, select)
 
 
 def _check_budget(source: str, value: Any) -> Budget:
@@ -263,31 +344,31 @@ def _check_metrics(source: str, value: Any, env_id: str) -> Metrics:
 
 
 def _check_grid(
-    source: str, value: Any, agents: dict[str, AgentSpec]
+    source: str, value: Any, agents: dict[str, AgentSpec], path: str = "grid"
 ) -> dict[str, dict[str, list]]:
-    _check_keys(source, "grid", value or {}, list(agents))
+    _check_keys(source, path, value or {}, list(agents))
     grid = {}
     for label, axes in (value or {}).items():
         if not isinstance(axes, dict) or not axes:
-            _fail(source, f"grid.{label}", "must map config fields to non-empty lists of values")
+            _fail(source, f"{path}.{label}", "must map config fields to non-empty lists of values")
         for key, values in axes.items():
             if not isinstance(values, list) or not values:
                 _fail(
                     source,
-                    f"grid.{label}.{key}",
+                    f"{path}.{label}.{key}",
                     f"must be a non-empty list of values, got {values!r}",
                 )
             for v in values:
                 _check_agent(
                     source,
-                    f"grid.{label}.{key}",
+                    f"{path}.{label}.{key}",
                     {
                         "algorithm": agents[label].algorithm,
                         "config": {**agents[label].config, key: v},
                     },
                 )
             if len({str(v) for v in values}) != len(values):
-                _fail(source, f"grid.{label}.{key}", f"repeats a value: {values!r}")
+                _fail(source, f"{path}.{label}.{key}", f"repeats a value: {values!r}")
         grid[label] = {k: list(v) for k, v in axes.items()}
     return grid
 
@@ -350,17 +431,20 @@ def _parse_resolved(raw: dict, source: str) -> Protocol:
                 "metrics.trajectories.iterations",
                 f"iteration {it} is past the budget's {budget.iterations} (counted from 0)",
             )
+    seeds = _check_seeds(source, raw["seeds"])
+    grid = _check_grid(source, raw.get("grid"), agents)
     return Protocol(
         name=name,
         description=description,
         env_id=env_id,
         env_kwargs=env_kwargs,
         agents=agents,
-        seeds=_check_seeds(source, raw["seeds"]),
+        seeds=seeds,
         budget=budget,
         metrics=metrics,
-        grid=_check_grid(source, raw.get("grid"), agents),
+        grid=grid,
         source=resolved,
+        tune=_check_tune(source, raw.get("tune"), agents, seeds, grid),
     )
 
 

@@ -15,13 +15,16 @@ each update we sample a parameter"); then both targets move softly, phi- <- tau 
 randomized critics add none and act with pi(s) itself: their exploration comes only from the
 sampled critics the actor follows.
 
-Choices the paper leaves open, with their sources: Lillicrap et al.'s step sizes (critic 1e-3,
-actor 1e-4), tau = 0.001, batch 64 and gamma 0.99; this package's 2 x 100 MLPs (Lillicrap used
-400 x 300) with the action entering the critic's first layer (Lillicrap: the second) and PyTorch's
-default initialisation; TD3's DDPG baseline's Gaussian action noise N(0, (0.1 h)^2), clipped to
-the bounds (Fujimoto et al. 2018). Both gradients are derived by hand, as the value learner's:
-the critic's is the value learner's, the actor's goes back through the sampled critic
-(``QNetwork.held_input_gradient``); ``actor_loss`` keeps autograd's as the reference.
+Choices the paper leaves open, with their sources: TD3's DDPG baseline (Fujimoto et al. 2018)
+for the step sizes (1e-3 for actor and critic), tau = 0.005 and the Gaussian action noise
+N(0, (0.1 h)^2), clipped to the bounds; Lillicrap et al. (2016) for gamma 0.99 and batch 64
+(their actor step 1e-4 and tau 0.001 learned InvertedPendulum about twice as slowly here); this
+package's 2 x 100 MLPs (Lillicrap used 400 x 300) with the action entering the critic's first
+layer (Lillicrap: the second) and PyTorch's default initialisation.
+
+Both gradients are derived by hand, as the value learner's: the critic's is the value
+learner's, the actor's goes back through the sampled critic (``QNetwork.held_input_gradient``);
+``actor_loss`` keeps autograd's as the reference.
 """
 
 from __future__ import annotations

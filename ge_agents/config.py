@@ -76,12 +76,14 @@ class LearnerConfig:
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5
     """Bootstrapped DQN: probability that a head trains on a transition (Osband et al. 2016)."""
-    actor_learning_rate: float = 1e-4
-    """DDPG: Adam step size of the actor; ``learning_rate`` is the critic's (Lillicrap et al.
-    2016, whose critic step is 1e-3 as well)."""
-    tau: float = 0.001
+    actor_learning_rate: float = 1e-3
+    """DDPG: Adam step size of the actor; ``learning_rate`` is the critic's (TD3's DDPG baseline,
+    Fujimoto et al. 2018, 1e-3 for both; Lillicrap et al. 2016 used 1e-4 for the actor, which
+    learned InvertedPendulum about twice as slowly here: README)."""
+    tau: float = 0.005
     """DDPG: soft target updates phi- <- tau phi + (1 - tau) phi- after every gradient step, for
-    actor and critic (Lillicrap et al. 2016); ``target_update_period`` is not used."""
+    actor and critic (TD3's DDPG baseline; Lillicrap et al. 2016: 0.001); ``target_update_period``
+    is not used."""
     action_noise: float = 0.1
     """``ddpg``: std of its Gaussian action noise, as a fraction of the largest action (TD3's
     DDPG baseline, Fujimoto et al. 2018); the randomized critics add no action noise."""

@@ -41,6 +41,8 @@ def runs():
 
 @pytest.mark.slow
 def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
+    # Measured when written: a 10-episode mean of 500 first after 20,665 and 16,727 steps, and
+    # a best 10-episode mean of 1,000 on both seeds.
     for seed, episodes in runs[("ddpg", "InvertedPendulum-v5")].items():
         returns = np.array([r for _, r in episodes])
         best = max(returns[i : i + 10].mean() for i in range(len(returns) - 9))
@@ -49,6 +51,8 @@ def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
 
 @pytest.mark.slow
 def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_50k_steps(runs):
+    # Measured when written: mean length of the first 20 episodes 9.5 and 20.7, of the last 20
+    # 916.6 and 698.0.
     for seed, episodes in runs[("ddpg-ge", "SparseInvertedPendulum-v0")].items():
         lengths = np.array([n for n, _ in episodes])
         first, last = lengths[:20].mean(), lengths[-20:].mean()

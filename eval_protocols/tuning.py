@@ -1,0 +1,76 @@
+"""Tune, then evaluate: choose each tuned agent's grid point from its tuning runs alone.
+
+A protocol's ``tune`` section (``spec.Tune``) names tuning seeds disjoint from the reported
+ones. ``ge-eval run`` trains the tuning grid on them into ``OUT/<protocol>/tuning/runs/``, then
+``select`` reads those files back and writes what it chose:
+
+- ``OUT/<protocol>/tuning/scores.csv``: agent, grid point, seed, final windowed training metric;
+- ``OUT/<protocol>/tuning/selection.json``: per agent the rule, the chosen point and every
+  point's score (mean or median over its finished tuning runs).
+
+The choice depends on nothing but those files, so a rerun chooses the same point.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from eval_protocols.results import run_dir, write_csv_atomic, write_text_atomic
+from eval_protocols.spec import Protocol
+
+RULES = {"highest-final-mean": np.mean, "highest-final-median": np.median}
+
+
+def final_metric(path: Path, window: int) -> float:
+    """A run's final windowed training metric: the mean of its last ``window`` training episodes.
+
+    The same number as ``metrics.final_scores`` gives the report for that run.
+    """
+    rows = pd.read_csv(path)
+    train = rows[rows["phase"] == "train"].sort_values("episode")
+    return float(train["metric"].to_numpy()[-window:].mean())
+
+
+def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
+    """Each tuned agent's chosen grid point ({field: value}), from its tuning runs under ``out``.
+
+    Points with no finished tuning run are not candidates; an agent with none at all is left
+    out of the result (its evaluation cannot run). Ties go to the first point in grid order.
+    """
+    tuning = protocol.tuning()
+    rule = RULES[protocol.tune.select]
+    window = protocol.metrics.window
+    scores_rows, selection, chosen = [], {}, {}
+    for label in tuning.agents:
+        scores, points = {}, {}
+        for run in tuning.runs():
+            if run.agent != label:
+                continue
+            finals = []
+            for seed in tuning.seeds:
+                path = run_dir(out, tuning, run) / f"seed-{seed}.csv"
+                if path.exists():
+                    finals.append(final_metric(path, window))
+                    scores_rows.append([label, run.grid_point, seed, finals[-1]])
+            if finals:
+                scores[run.grid_point] = float(rule(finals))
+                points[run.grid_point] = {k: run.config[k] for k in tuning.grid[label]}
+        if not scores:
+            continue
+        best = max(scores, key=lambda key: (scores[key], -list(scores).index(key)))
+        chosen[label] = points[best]
+        selection[label] = {
+            "rule": protocol.tune.select,
+            "chosen": best,
+            "point": points[best],
+            "scores": scores,
+        }
+    folder = Path(out) / tuning.folder
+    write_csv_atomic(folder / "scores.csv", ["agent", "grid_point", "seed", "final"], scores_rows)
+    write_text_atomic(folder / "selection.json", json.dumps(selection, indent=2) + "\n")
+    return chosen
