@@ -108,7 +108,9 @@ def _run(args: argparse.Namespace) -> int:
     for name, statuses in results.items():
         failures = {run: status for run, status in statuses.items() if status != "done"}
         done = len(statuses) - len(failures)
-        print(f"{done} runs done, {len(failures)} failed, results in {args.out / name}")
+        tuning = sum(run.startswith("tuning/") for run in statuses)
+        of_them = f" ({tuning} of them tuning runs)" if tuning else ""
+        print(f"{done} runs done{of_them}, {len(failures)} failed, results in {args.out / name}")
         for run, status in sorted(failures.items()):
             print(f"failed: {run}: {status}")
         failed |= bool(failures)

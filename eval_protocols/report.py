@@ -88,6 +88,21 @@ def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
     return lines
 
 
+def _tuning_lines(folder: Path, protocol) -> list[str]:
+    """What tuning chose for each tuned agent, and on which seeds, if the protocol tunes."""
+    path = Path(folder) / "tuning" / "selection.json"
+    if protocol.tune is None or not path.exists():
+        return []
+    selection = json.loads(path.read_text())
+    chosen = "; ".join(f"{agent} at {entry['chosen']}" for agent, entry in selection.items())
+    seeds = ", ".join(map(str, protocol.tune.seeds))
+    return [
+        f"Tuned on seeds {seeds} (never reported; rule {protocol.tune.select}, scores in "
+        f"tuning/selection.json): {chosen}.",
+        "",
+    ]
+
+
 def report(folder: Path, protocol) -> str:
     """The markdown report of a results folder."""
     frame = load_results(folder)
@@ -113,6 +128,7 @@ def report(folder: Path, protocol) -> str:
         ),
         "",
     ]
+    lines += _tuning_lines(folder, protocol)
     counts = {}
     for agent, rows in train.groupby("agent"):
         finished = rows["seed"].nunique()

@@ -27,8 +27,11 @@ def test_the_paper_figures_are_all_shipped():
         "fig2c-chain-n100",
         "fig2d-visits-n128",
         "fig3a-sparse-cartpole",
+        "fig3a-tuned-sparse-cartpole",
         "fig3b-sparse-mountaincar",
+        "fig3b-tuned-sparse-mountaincar",
         "fig3c-sparse-acrobot",
+        "fig3c-tuned-sparse-acrobot",
         "fig3d-mountaincar-visits",
         "fig4a-invertedpendulum",
         "fig4b-inverteddoublependulum",
@@ -121,6 +124,49 @@ MALFORMED = [
         "bad value in a scale",
         TINY.replace("quick: {seeds: 2}", "quick: {budget: {iterations: 0}}"),
         "scales.quick applied: budget.iterations: must be an integer >= 1",
+    ),
+    (
+        "tuning seeds that are also reported",
+        TINY
+        + "tune:\n  seeds: [10, 11]\n  grid:\n    ge: {rho: [-1.0, -4.0]}\n".replace(
+            "[10, 11]", "[2, 7]"
+        ),
+        r"tune.seeds: must be disjoint from seeds; both have \[2\]",
+    ),
+    (
+        "tuning an unknown agent",
+        TINY
+        + "tune:\n  seeds: [10, 11]\n  grid:\n    ge: {rho: [-1.0, -4.0]}\n".replace(
+            "ge:", "c51:"
+        ),
+        "tune.grid.c51: unknown key",
+    ),
+    (
+        "an empty tuning grid",
+        TINY + "tune:\n  seeds: [10]\n  grid: {}\n",
+        "tune.grid: must map at least one agent label to its grid",
+    ),
+    (
+        "an unknown config field in the tuning grid",
+        TINY
+        + "tune:\n  seeds: [10, 11]\n  grid:\n    ge: {rho: [-1.0, -4.0]}\n".replace(
+            "rho:", "rh0:"
+        ),
+        "tune.grid.ge.rh0.config: unknown config field 'rh0'",
+    ),
+    (
+        "an unknown selection rule",
+        TINY
+        + "tune:\n  seeds: [10, 11]\n  grid:\n    ge: {rho: [-1.0, -4.0]}\n"
+        + "  select: best\n",
+        "tune.select: unknown rule 'best'",
+    ),
+    (
+        "an agent both tuned and gridded",
+        TINY
+        + "grid:\n  ge: {sigma: [0.1]}\n"
+        + "tune:\n  seeds: [10, 11]\n  grid:\n    ge: {rho: [-1.0, -4.0]}\n",
+        "tune.grid.ge: this agent also has a grid",
     ),
     (
         "repeated grid value",

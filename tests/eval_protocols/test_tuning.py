@@ -1,0 +1,70 @@
+"""Tune, then evaluate: the point chosen from the tuning files alone, evaluated on fresh seeds."""
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from eval_protocols import spec
+from eval_protocols.cli import main
+
+TUNED = """
+name: tuned-chain
+description: a tuned chain protocol for tests
+env: {id: ChainMDP-v0, kwargs: {n: 5}}
+agents:
+  ge: {algorithm: ge, config: {hidden_sizes: [16], learning_starts: 20}}
+  dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}
+seeds: 2
+budget: {iterations: 2, episodes_per_iteration: 3}
+metrics: {window: 3}
+tune:
+  seeds: [10, 11]
+  grid:
+    ge: {rho: [-7.0, -1.0], sigma: [0.1, 0.01]}
+    dqn: {epsilon: [0.05, 0.5]}
+"""
+
+
+def hand_choice(folder, label, points, window=3):
+    """The point with the highest mean final windowed training metric, ties to the first."""
+    best, best_score = None, -np.inf
+    for point in points:
+        finals = []
+        for seed in (10, 11):
+            rows = pd.read_csv(
+                folder / "tuning" / "runs" / f"{label}__{point}" / f"seed-{seed}.csv"
+            )
+            train = rows[rows["phase"] == "train"].sort_values("episode")
+            finals.append(train["metric"].to_numpy()[-window:].mean())
+        if np.mean(finals) > best_score:
+            best, best_score = point, np.mean(finals)
+    return best
+
+
+def test_tuning_chooses_the_hand_computed_point_and_evaluates_only_it(write_protocol, tmp_path):
+    path = write_protocol(TUNED)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+    folder = out / "tuned-chain"
+    protocol = spec.load(str(path))
+    points = {
+        label: [run.grid_point for run in protocol.tuning().runs() if run.agent == label]
+        for label in ("ge", "dqn")
+    }
+    assert len(points["ge"]) == 4 and len(points["dqn"]) == 2
+    selection = json.loads((folder / "tuning" / "selection.json").read_text())
+    for label in ("ge", "dqn"):
+        chosen = hand_choice(folder, label, points[label])
+        assert selection[label]["chosen"] == chosen
+        for seed in (0, 1):  # the evaluation seeds trained at the chosen point only
+            summary = json.loads((folder / "runs" / label / f"seed-{seed}.json").read_text())
+            for key, value in selection[label]["point"].items():
+                assert summary["config"][key] == value
+    assert sorted(p.name for p in (folder / "runs").iterdir()) == ["dqn", "ge"]
+    scores = pd.read_csv(folder / "tuning" / "scores.csv")
+    assert len(scores) == 12 and set(scores["seed"]) == {10, 11}
+
+    before = {p: p.stat().st_mtime_ns for p in folder.rglob("seed-*")}
+    assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0  # both phases skip
+    assert {p: p.stat().st_mtime_ns for p in folder.rglob("seed-*")} == before
