@@ -19,6 +19,7 @@ one ``seed-<seed>.csv`` per run, one row per episode, with exactly ``RESULT_COLU
 from __future__ import annotations
 
 import csv
+import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,14 @@ import pandas as pd
 
 from ge_agents.training import RESULT_COLUMNS, write_atomic, write_results_csv
 
-__all__ = ["RESULT_COLUMNS", "load_results", "run_dir", "write_results"]
+__all__ = [
+    "RESULT_COLUMNS",
+    "csv_text",
+    "load_results",
+    "results_text",
+    "run_dir",
+    "write_results",
+]
 
 write_results = write_results_csv
 
@@ -42,15 +50,27 @@ def write_text_atomic(path: Path, text: str) -> None:
     write_atomic(path, lambda f: f.write(text))
 
 
+def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A header and rows as CSV text, the bytes ``write_csv_atomic`` writes."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def results_text(rows: Sequence[dict[str, Any]]) -> str:
+    """Result rows as the CSV text ``write_results`` writes (exactly ``RESULT_COLUMNS``)."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
 def write_csv_atomic(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
     """Write a header and rows as CSV, atomically."""
-
-    def write(f) -> None:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(header)
-        writer.writerows(rows)
-
-    write_atomic(path, write)
+    write_text_atomic(path, csv_text(header, rows))
 
 
 def load_results(folder: Path) -> pd.DataFrame:

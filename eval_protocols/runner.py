@@ -47,7 +47,7 @@ import yaml
 from tqdm.auto import tqdm
 
 import ge_envs
-from eval_protocols.results import run_dir, write_csv_atomic, write_results, write_text_atomic
+from eval_protocols.results import csv_text, results_text, run_dir, write_text_atomic
 from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
 from eval_protocols.tuning import select
@@ -56,6 +56,49 @@ from ge_agents.training import Episode, result_row, train_lockstep
 from ge_envs.chain_mdp import episode_length
 
 MAX_LOCKSTEP = 8
+
+
+class Files:
+    """Where a job's files go: written in place, atomically, or kept to be sent home.
+
+    A Ray task keeps them (``keep=True``) and returns them with its statuses, so the driver
+    writes every file under its own ``--out``: nothing depends on the workers' folders or disks.
+    A kept file is (path relative to ``out``, text), or (path, None) for a removal.
+    """
+
+    def __init__(self, out: Path, keep: bool = False):
+        self.out, self.keep = Path(out), keep
+        self.kept: list[tuple[str, str | None]] = []
+        self.written: set[Path] = set()
+
+    def write(self, path: Path, text: str) -> None:
+        """Write ``text`` to ``path`` (under ``out``), or keep it."""
+        self.written.add(path)
+        if self.keep:
+            self.kept.append((str(path.relative_to(self.out)), text))
+        else:
+            write_text_atomic(path, text)
+
+    def remove(self, path: Path) -> None:
+        """Remove ``path`` if it exists (a stale failure note), or keep the removal."""
+        if self.keep:
+            self.kept.append((str(path.relative_to(self.out)), None))
+        else:
+            path.unlink(missing_ok=True)
+
+    def exists(self, path: Path) -> bool:
+        """Whether ``path`` was written by this job or is on disk here."""
+        return path in self.written or (not self.keep and path.exists())
+
+
+def write_kept(out: Path, kept: list[tuple[str, str | None]]) -> None:
+    """Write (or remove) the files a remote job kept, under the driver's ``out``, in order."""
+    for relative, text in kept:
+        path = Path(out) / relative
+        if text is None:
+            path.unlink(missing_ok=True)
+        else:
+            write_text_atomic(path, text)
 
 
 @dataclass(frozen=True)
@@ -245,28 +288,31 @@ def _is_finite(agent, i: int) -> bool:
     return online is None or bool(torch.isfinite(online.phi[i]).all())
 
 
-def execute(job: Job, episodes_done=None) -> dict[int, str]:
+def execute(job: Job, episodes_done=None, files: Files | None = None) -> dict[int, str]:
     """Train one lockstep batch and write its files; return {seed: "done" | failure reason}.
 
-    ``episodes_done.put(1)``, if given (a queue), is called after every training episode.
+    ``episodes_done.put(1)``, if given (a queue), is called after every training episode. The
+    files go through ``files`` (default: written under ``job.out`` here).
     """
     protocol, run = job.protocol, job.run
+    files = files or Files(job.out)
     seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for s in job.seeds]
     try:
-        return _train_and_write(job, seeds, episodes_done)
+        return _train_and_write(job, seeds, episodes_done, files)
     except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
-        return record_failure(job, traceback.format_exc())
+        return record_failure(job, traceback.format_exc(), files)
 
 
-def record_failure(job: Job, reason: str) -> dict[int, str]:
+def record_failure(job: Job, reason: str, files: Files | None = None) -> dict[int, str]:
     """Write the reason beside every run of ``job`` that did not finish; return the statuses."""
+    files = files or Files(job.out)
     folder = run_dir(job.out, job.protocol, job.run)
     statuses = {}
     for seed in job.seeds:
-        if (folder / f"seed-{seed}.csv").exists():
+        if files.exists(folder / f"seed-{seed}.csv"):
             statuses[seed] = "done"
             continue
-        write_text_atomic(folder / f"seed-{seed}.failed.txt", reason)
+        files.write(folder / f"seed-{seed}.failed.txt", reason)
         statuses[seed] = reason.strip().splitlines()[-1]
     return statuses
 
@@ -289,8 +335,9 @@ class RunRecorder:
     its batch-mates go on, since seeds never read each other's parameters.
     """
 
-    def __init__(self, job: Job, agent, envs: list[gym.Env], episodes_done=None):
+    def __init__(self, job: Job, agent, envs: list[gym.Env], files: Files, episodes_done=None):
         self.job, self.agent, self.envs, self.episodes_done = job, agent, envs, episodes_done
+        self.files = files
         self.index = {seed: i for i, seed in enumerate(job.seeds)}
         self.rows = {seed: [] for seed in job.seeds}
         self.visits = {seed: [] for seed in job.seeds}
@@ -343,36 +390,36 @@ class RunRecorder:
 
     def write(self, seed: int, summary: dict) -> str:
         """Write one run's files (its CSV last: its presence marks the run done)."""
-        folder = run_dir(self.job.out, self.job.protocol, self.job.run)
+        folder, files = run_dir(self.job.out, self.job.protocol, self.job.run), self.files
         if seed in self.failed:
-            write_text_atomic(folder / f"seed-{seed}.failed.txt", self.failed[seed] + "\n")
+            files.write(folder / f"seed-{seed}.failed.txt", self.failed[seed] + "\n")
             return self.failed[seed]
         env = self.envs[0]
         if self.job.protocol.metrics.state_visits:
             header = ["episode", *(f"s{k + 1}" for k in range(env.unwrapped.n))]
-            write_csv_atomic(folder / f"seed-{seed}.visits.csv", header, self.visits[seed])
+            files.write(folder / f"seed-{seed}.visits.csv", csv_text(header, self.visits[seed]))
         if self.job.protocol.metrics.trajectory_iterations:
             dim = int(np.prod(env.observation_space.shape))
             header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
             path = folder / f"seed-{seed}.trajectories.csv"
-            write_csv_atomic(path, header, self.trajectories[seed])
+            files.write(path, csv_text(header, self.trajectories[seed]))
         if self.training_log[seed]:
             log = self.training_log[seed]
             rows = [list(entry.values()) for entry in log]
-            write_csv_atomic(folder / f"seed-{seed}.training.csv", list(log[0]), rows)
-        write_text_atomic(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
-        write_results(folder / f"seed-{seed}.csv", self.rows[seed])
-        (folder / f"seed-{seed}.failed.txt").unlink(missing_ok=True)
+            files.write(folder / f"seed-{seed}.training.csv", csv_text(list(log[0]), rows))
+        files.write(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
+        files.write(folder / f"seed-{seed}.csv", results_text(self.rows[seed]))
+        files.remove(folder / f"seed-{seed}.failed.txt")
         return "done"
 
 
-def _train_and_write(job: Job, seeds, episodes_done) -> dict[int, str]:
+def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, str]:
     protocol, run, budget = job.protocol, job.run, job.protocol.budget
     envs = _make_envs(protocol, len(job.seeds), record=True)
     eval_envs = _make_envs(protocol, len(job.seeds), record=False)
     agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
     initial = _initial_greedy_reaches(protocol, run, agent, eval_envs[0], len(job.seeds))
-    recorder = RunRecorder(job, agent, envs, episodes_done)
+    recorder = RunRecorder(job, agent, envs, files, episodes_done)
     start = time.perf_counter()
     train_lockstep(
         agent,
@@ -576,16 +623,18 @@ def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
     )
 
     @ray.remote(num_cpus=1)
-    def remote(job: Job) -> dict[int, str]:
+    def remote(job: Job) -> tuple[dict[int, str], list]:
         _worker_init()
-        return execute(job)
+        files = Files(job.out, keep=True)  # sent home: the driver writes them under its --out
+        return execute(job, files=files), files.kept
 
     pending = {remote.remote(job): job for job in todo}  # Ray starts queued tasks in order
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         job = pending.pop(ready[0])
         try:
-            statuses = ray.get(ready[0])
+            statuses, kept = ray.get(ready[0])
+            write_kept(job.out, kept)
         except Exception as error:  # noqa: BLE001 - a Ray worker or node died
             statuses = record_failure(job, f"Ray task failed: {error!r}\n")
         collect(job, statuses)

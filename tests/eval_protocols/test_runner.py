@@ -179,3 +179,59 @@ def test_the_ray_executor_writes_the_same_bytes_as_the_local_one(tiny, tmp_path)
     statuses = run_protocol(spec.load(str(tiny)), tmp_path / "ray", executor="ray", progress=False)
     assert set(statuses.values()) == {"done"}
     assert csv_bytes(tmp_path / "ray") == csv_bytes(tmp_path / "local")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def all_files(out):
+    return {
+        p.relative_to(out).as_posix(): p.read_bytes()
+        for p in sorted(out.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.mark.slow
+def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import ray
+
+    ray.shutdown()  # an earlier test's in-process cluster; `ray stop` below ends all of them
+    elsewhere, driver = tmp_path / "elsewhere", tmp_path / "driver"
+    elsewhere.mkdir()
+    driver.mkdir()
+    ray_cli = Path(sys.executable).with_name("ray")
+    port = _free_port()
+    head = [str(ray_cli), "start", "--head", f"--port={port}", "--num-cpus=2"]
+    subprocess.run(
+        [*head, "--include-dashboard=false"], cwd=elsewhere, check=True, capture_output=True
+    )
+    try:
+        command = [sys.executable, "-m", "eval_protocols.cli", "run", str(tiny), "--out", "relout"]
+        command += ["--executor", "ray", "--address", f"127.0.0.1:{port}", "--no-progress"]
+        env = {**os.environ, "RAY_ADDRESS": ""}
+        first = subprocess.run(command, cwd=driver, capture_output=True, text=True, env=env)
+        assert first.returncode == 0, first.stderr
+        run(tiny, tmp_path / "local", jobs=1)
+        home = all_files(driver / "relout")
+        local = all_files(tmp_path / "local")
+        assert home.keys() == local.keys()
+        assert {k: v for k, v in home.items() if k.endswith(".csv")} == {
+            k: v for k, v in local.items() if k.endswith(".csv")
+        }
+        assert not list(elsewhere.rglob("seed-*"))  # nothing left in the workers' folder
+        again = subprocess.run(command, cwd=driver, capture_output=True, text=True, env=env)
+        assert again.returncode == 0 and again.stdout.startswith("0 runs done"), again.stdout
+        assert all_files(driver / "relout") == home
+    finally:
+        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
