@@ -73,6 +73,13 @@ def build_parser() -> Parser:
         action="store_true",
         help="fill the wall_s column (files then differ between runs)",
     )
+    run.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="save each job every N iterations; a killed sweep's rerun resumes from there",
+    )
     run.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     for name, text in (
         ("plot", "write the protocol's figures beside the results"),
@@ -94,6 +101,8 @@ def _run(args: argparse.Namespace) -> int:
     """``ge-eval run``: every protocol is loaded and checked before any run starts."""
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.checkpoint_every < 0:
+        raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     protocols = [spec.load(name, args.scale) for name in args.protocols]
     results = run_protocols(
         protocols,
@@ -103,6 +112,7 @@ def _run(args: argparse.Namespace) -> int:
         args.address,
         not args.no_progress,
         args.record_wall_time,
+        args.checkpoint_every,
     )
     failed = False
     for name, statuses in results.items():

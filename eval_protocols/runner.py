@@ -26,6 +26,7 @@ instead of idling at the end of each protocol. The order changes no file.
 from __future__ import annotations
 
 import concurrent.futures
+import copy
 import dataclasses
 import importlib
 import json
@@ -52,7 +53,7 @@ from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
 from eval_protocols.tuning import select
 from ge_agents import make_agent
-from ge_agents.training import Episode, result_row, train_lockstep
+from ge_agents.training import Episode, result_row, train_lockstep, write_atomic
 from ge_envs.chain_mdp import episode_length
 
 MAX_LOCKSTEP = 8
@@ -110,6 +111,14 @@ class Job:
     seeds: tuple[int, ...]
     out: Path
     record_wall_time: bool = False
+    checkpoint_every: int = 0
+    """Save the job every this many iterations (0: never), to resume it after a kill."""
+
+    @property
+    def checkpoint_path(self) -> Path:
+        """``runs/<label>/.checkpoint-seeds-<s>-<s>.pt``: this batch's last checkpoint."""
+        seeds = "-".join(map(str, self.seeds))
+        return run_dir(self.out, self.protocol, self.run) / f".checkpoint-seeds-{seeds}.pt"
 
 
 class OutsideAgent:
@@ -168,7 +177,9 @@ class TrajectoryRecorder(gym.Wrapper):
         return result
 
 
-def plan(protocol: Protocol, out: Path, record_wall_time: bool = False) -> list[Job]:
+def plan(
+    protocol: Protocol, out: Path, record_wall_time: bool = False, checkpoint_every: int = 0
+) -> list[Job]:
     """Every job of ``protocol`` whose runs are not all finished under ``out``."""
     jobs = []
     for run in protocol.runs():
@@ -179,7 +190,7 @@ def plan(protocol: Protocol, out: Path, record_wall_time: bool = False) -> list[
                 s for s in batch if not (run_dir(out, protocol, run) / f"seed-{s}.csv").exists()
             )
             if todo:
-                jobs.append(Job(protocol, run, todo, out, record_wall_time))
+                jobs.append(Job(protocol, run, todo, out, record_wall_time, checkpoint_every))
     return jobs
 
 
@@ -376,6 +387,16 @@ class RunRecorder:
                 log = {"iteration": row["iteration"], "env_steps": episode.env_steps, **entry}
                 self.training_log[seed].append(log)
 
+    def state(self) -> dict:
+        """What has been recorded so far, for a checkpoint."""
+        kept = ("rows", "visits", "trajectories", "training_log", "failed")
+        return {key: copy.deepcopy(getattr(self, key)) for key in kept}
+
+    def restore(self, state: dict) -> None:
+        """Go on from a checkpoint's ``state()``."""
+        for key, value in state.items():
+            setattr(self, key, value)
+
     def _record_states(self, episode: Episode, iteration: int) -> None:
         env, seed = self.envs[self.index[episode.seed]], episode.seed
         if self.episodes_done is not None:
@@ -417,9 +438,22 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, 
     protocol, run, budget = job.protocol, job.run, job.protocol.budget
     envs = _make_envs(protocol, len(job.seeds), record=True)
     eval_envs = _make_envs(protocol, len(job.seeds), record=False)
-    agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
-    initial = _initial_greedy_reaches(protocol, run, agent, eval_envs[0], len(job.seeds))
+    saved = _load_checkpoint(job)
+    if saved is None:
+        agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
+        initial = _initial_greedy_reaches(protocol, run, agent, eval_envs[0], len(job.seeds))
+    else:
+        agent, initial = saved["agent"], saved["initial"]
     recorder = RunRecorder(job, agent, envs, files, episodes_done)
+    if saved is not None:
+        recorder.restore(saved["recorder"])
+
+    def checkpoint(state) -> None:
+        content = {"seeds": list(job.seeds), "agent": agent, "initial": initial}
+        content.update(loop=state, recorder=recorder.state())
+        write_atomic(job.checkpoint_path, lambda f: torch.save(content, f), mode="wb")
+
+    resumed_at = None if saved is None else saved["loop"].env_steps  # training moves it on
     start = time.perf_counter()
     train_lockstep(
         agent,
@@ -433,6 +467,9 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, 
         progress=False,
         seeds=list(job.seeds),
         eval_env_seeds=[s.eval_env_seed for s in seeds],
+        checkpoint=checkpoint if job.checkpoint_every else None,
+        checkpoint_every=job.checkpoint_every,
+        resume=None if saved is None else saved["loop"],
     )
     common = {
         "protocol": protocol.name,
@@ -444,14 +481,41 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, 
         "lockstep_batch": list(job.seeds),
         "episodes": budget.episodes,
         "wall_s": round(time.perf_counter() - start, 3),
+        "resumed_at_env_step": resumed_at,
         "versions": _versions(),
     }
-    return {
+    statuses = {
         seed: recorder.write(
             seed, {**common, "seed": seed, **derived._asdict(), "initial_greedy_reaches": reached}
         )
         for seed, derived, reached in zip(job.seeds, seeds, initial, strict=True)
     }
+    job.checkpoint_path.unlink(missing_ok=True)
+    return statuses
+
+
+def _load_checkpoint(job: Job) -> dict | None:
+    """The job's last checkpoint, if checkpoints are on and it saved one for these seeds.
+
+    It holds pickled objects (the agent whole), so ``weights_only=False``: it is this package's
+    own file in the results folder, as trusted as the code that wrote it.
+    """
+    path = job.checkpoint_path
+    if not job.checkpoint_every or not path.exists():
+        return None
+    saved = torch.load(path, weights_only=False)
+    return saved if saved.get("seeds") == list(job.seeds) else None
+
+
+def clean_stale_files(protocol: Protocol, out: Path) -> None:
+    """Remove what a killed sweep left: half-written temp files, checkpoints of finished runs."""
+    folder = Path(out) / protocol.folder / "runs"
+    for path in folder.glob("*/.*.tmp"):
+        path.unlink(missing_ok=True)
+    for path in folder.glob("*/.checkpoint-seeds-*.pt"):
+        seeds = path.name.removeprefix(".checkpoint-seeds-").removesuffix(".pt").split("-")
+        if all((path.parent / f"seed-{s}.csv").exists() for s in seeds):
+            path.unlink(missing_ok=True)
 
 
 def _worker_init() -> None:
@@ -477,9 +541,12 @@ def run_protocol(
     address: str | None = None,
     progress: bool = True,
     record_wall_time: bool = False,
+    checkpoint_every: int = 0,
 ) -> dict[str, str]:
     """Run every unfinished job of ``protocol``; return {"<label>/seed-<s>": status}."""
-    results = run_protocols([protocol], out, jobs, executor, address, progress, record_wall_time)
+    results = run_protocols(
+        [protocol], out, jobs, executor, address, progress, record_wall_time, checkpoint_every
+    )
     return results[protocol.name]
 
 
@@ -491,6 +558,7 @@ def run_protocols(
     address: str | None = None,
     progress: bool = True,
     record_wall_time: bool = False,
+    checkpoint_every: int = 0,
 ) -> dict[str, dict[str, str]]:
     """Run every unfinished job of several protocols on one pool, longest expected job first.
 
@@ -509,7 +577,16 @@ def run_protocols(
         raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
     for protocol in protocols:
         write_protocol(protocol, out)
-    options = (out, jobs, executor, address, progress, record_wall_time)
+    if checkpoint_every and executor == "ray":
+        raise ValueError(
+            "--checkpoint-every needs the local executor: a Ray task's checkpoints would stay "
+            "on its node"
+        )
+    for protocol in protocols:
+        clean_stale_files(protocol, out)
+        if protocol.tune:
+            clean_stale_files(protocol.tuning(), out)
+    options = (out, jobs, executor, address, progress, record_wall_time, checkpoint_every)
     results: dict[str, dict[str, str]] = {name: {} for name in names}
     tuning = [p.tuning() for p in protocols if p.tune]
     if tuning:
@@ -546,9 +623,10 @@ def _run_jobs(
     address: str | None,
     progress: bool,
     record_wall_time: bool,
+    checkpoint_every: int,
 ) -> dict[str, dict[str, str]]:
     """Run every unfinished job of ``protocols`` on one pool, longest first; their statuses."""
-    todo = schedule(j for p in protocols for j in plan(p, out, record_wall_time))
+    todo = schedule(j for p in protocols for j in plan(p, out, record_wall_time, checkpoint_every))
     phase = " tuning" if protocols and protocols[0].phase else ""
     names = [p.name for p in protocols]
     desc = (

@@ -62,6 +62,14 @@ class Algorithm:
     """Actor-critic acting: add Gaussian noise to pi(s) (else act with pi(s) itself)."""
     paper: str = ""
 
+    def __reduce__(self):
+        """Pickle by name (the choices are lambdas): an agent can be checkpointed whole."""
+        return _named, (self.name,)
+
+
+def _named(name: str) -> Algorithm:
+    return ALGORITHMS[name]
+
 
 ALGORITHMS: dict[str, Algorithm] = {
     "dqn": Algorithm(

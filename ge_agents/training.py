@@ -8,6 +8,7 @@ finished, so no seed's results depend on which seeds share its batch.
 
 from __future__ import annotations
 
+import copy
 import csv
 import os
 import tempfile
@@ -63,6 +64,69 @@ def run_episode(act: Callable[[np.ndarray], Any], env: gym.Env, seed: int | None
     return total, length, bool(terminated)
 
 
+class ReplayableEnv(gym.Wrapper):
+    """Keeps what rebuilds its env's state exactly: the reset's random state and the actions since.
+
+    Gymnasium's MuJoCo envs do not pickle their simulation state (they are rebuilt from their
+    constructor arguments), so a checkpoint stores, per env, the random state its current
+    episode's reset drew from and the actions taken since; ``replay`` on a fresh env of the same
+    ID redoes them, which reproduces the state exactly (the dynamics are deterministic).
+    """
+
+    def reset(self, **kwargs):
+        """Reset, remembering the random state this reset draws from (None if seeded)."""
+        seeded = kwargs.get("seed") is not None
+        self.reset_kwargs = kwargs
+        self.reset_rng = (
+            None if seeded else copy.deepcopy(self.unwrapped.np_random.bit_generator.state)
+        )
+        self.actions = []
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        """Step, remembering the action."""
+        self.actions.append(np.copy(action))
+        return self.env.step(action)
+
+    def replay_state(self) -> tuple:
+        """(reset kwargs, random state before the reset, actions since): ``replay``'s input."""
+        return self.reset_kwargs, self.reset_rng, list(self.actions)
+
+    def replay(self, state: tuple) -> None:
+        """Rebuild the state of the env whose ``replay_state()`` this was, on this fresh env."""
+        kwargs, rng, actions = state
+        if rng is not None:
+            self.unwrapped.np_random.bit_generator.state = rng
+        self.reset(**kwargs)
+        for action in actions:
+            self.step(action)
+
+
+def _rng_state(env: gym.Env):
+    """An env's numpy random state (None before its first seeded reset)."""
+    generator = getattr(env.unwrapped, "_np_random", None)
+    return None if generator is None else copy.deepcopy(generator.bit_generator.state)
+
+
+@dataclass
+class LockstepState:
+    """Everything ``train_lockstep`` needs to go on from a step as if it had never stopped."""
+
+    obs: np.ndarray
+    finished: np.ndarray
+    done_episodes: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+    env_steps: int
+    elapsed: float
+    finals: list
+    iterations_saved: int
+    envs: list
+    """Each training env's ``ReplayableEnv.replay_state()``."""
+    eval_rngs: list
+    """Each eval env's numpy random state (eval episodes run whole, between steps)."""
+
+
 def train_lockstep(
     agent: Any,
     envs: Sequence[gym.Env],
@@ -76,6 +140,9 @@ def train_lockstep(
     stop: Callable[[], bool] | None = None,
     seeds: Sequence[int] | None = None,
     eval_env_seeds: Sequence[int] | None = None,
+    checkpoint: Callable[[LockstepState], None] | None = None,
+    checkpoint_every: int = 0,
+    resume: LockstepState | None = None,
 ) -> list[dict[str, Any] | None]:
     """Train a batched ``agent`` (S seeds, one env each) for ``episodes`` episodes per seed.
 
@@ -88,6 +155,11 @@ def train_lockstep(
     ``stop()``, checked after every lockstep step, ends training early. ``seeds`` labels the
     reported episodes (default ``agent.seeds``).
 
+    Checkpoints: with ``checkpoint_every`` = N, ``checkpoint(state)`` is called after the step at
+    which every seed has finished another N iterations; the caller saves the state with the
+    agent (and whatever ``on_episode`` keeps). ``resume=state``, with that agent restored and
+    fresh envs (and eval envs) made as before, goes on from there exactly.
+
     Returns:
         Each seed's final ``agent.state(i)`` (None without ``state``), taken when it finished.
     """
@@ -97,17 +169,41 @@ def train_lockstep(
     seeds = list(agent.seeds if seeds is None else seeds)
     eval_env_seeds = list(env_seeds if eval_env_seeds is None else eval_env_seeds)
     snapshot = getattr(agent, "state", None)
-    finals: list[dict[str, Any] | None] = [None] * S
-    finished = np.zeros(S, bool)
-    done_episodes, returns, lengths = np.zeros(S, int), np.zeros(S), np.zeros(S, int)
-    obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, env_seeds, strict=True)])
-    env_steps, start = 0, time.perf_counter()
+    envs = [ReplayableEnv(env) for env in envs]
+    if resume is None:
+        obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, env_seeds, strict=True)])
+        state = LockstepState(
+            obs,
+            np.zeros(S, bool),
+            np.zeros(S, int),
+            np.zeros(S),
+            np.zeros(S, int),
+            0,
+            0.0,
+            [None] * S,
+            0,
+            [],
+            [],
+        )
+    else:
+        state = resume
+        for env, replay in zip(envs, state.envs, strict=True):
+            env.replay(replay)
+        for env, rng in zip(eval_envs or [], state.eval_rngs, strict=False):
+            if rng is not None:
+                env.unwrapped.np_random.bit_generator.state = rng
+    finals, finished, done_episodes = state.finals, state.finished, state.done_episodes
+    returns, lengths, obs = state.returns, state.lengths, state.obs
+    start = time.perf_counter() - state.elapsed
     bar = tqdm(total=S * episodes, unit="ep", disable=not progress, leave=False)
+    bar.update(int(np.minimum(done_episodes, episodes).sum()))
 
     def report(i: int, phase: str, total: float, length: int, terminated: bool) -> None:
         episode = int(done_episodes[i]) - 1  # an eval row carries its iteration's last episode
         wall = time.perf_counter() - start
-        on_episode(Episode(seeds[i], episode, phase, total, length, terminated, env_steps, wall))
+        on_episode(
+            Episode(seeds[i], episode, phase, total, length, terminated, state.env_steps, wall)
+        )
 
     def evaluate(i: int) -> None:
         def act(o):  # seed i's greedy action; the other seeds' rows are placeholders
@@ -120,6 +216,12 @@ def train_lockstep(
             result = run_episode(act, eval_envs[i], int(eval_env_seeds[i]) if first else None)
             report(i, "eval", *result)
 
+    def save() -> None:
+        state.obs, state.elapsed = obs, time.perf_counter() - start
+        state.envs = [env.replay_state() for env in envs]
+        state.eval_rngs = [_rng_state(env) for env in eval_envs or []]
+        checkpoint(state)
+
     while not finished.all() and not (stop and stop()):
         actions = agent.act(obs)
         steps = [env.step(a) for env, a in zip(envs, actions, strict=True)]
@@ -129,7 +231,7 @@ def train_lockstep(
         truncated = np.array([step[3] for step in steps])
         agent.observe(obs, actions, rewards, next_obs, terminated, truncated)
         agent.update()
-        env_steps += 1
+        state.env_steps += 1
         returns += rewards
         lengths += 1
         for i in np.flatnonzero(terminated | truncated):
@@ -145,6 +247,11 @@ def train_lockstep(
             next_obs[i], _ = envs[i].reset()
             returns[i], lengths[i] = 0.0, 0
         obs = next_obs
+        iterations = int(done_episodes.min()) // episodes_per_iteration
+        if checkpoint and checkpoint_every and not finished.all():
+            if iterations >= state.iterations_saved + checkpoint_every:
+                state.iterations_saved = iterations
+                save()
     bar.close()
     if snapshot:
         finals = [snapshot(i) if final is None else final for i, final in enumerate(finals)]

@@ -235,3 +235,57 @@ def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
         assert all_files(driver / "relout") == home
     finally:
         subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
+
+
+LONG = """
+name: long-chain
+env: {id: ChainMDP-v0, kwargs: {n: 30}}
+agents:
+  ge: {algorithm: ge, config: {hidden_sizes: [32], learning_starts: 50}}
+seeds: 2
+budget: {iterations: 20, episodes_per_iteration: 10, eval_episodes: 1}
+metrics: {window: 10, state_visits: true}
+"""
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files(
+    write_protocol, tmp_path
+):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = write_protocol(LONG)
+    run(path, tmp_path / "whole")
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path), "--out", str(out)]
+    command += ["--jobs", "1", "--checkpoint-every", "1", "--no-progress"]
+    process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
+    checkpoint = out / "long-chain" / "runs" / "ge" / ".checkpoint-seeds-0-1.pt"
+    seen, deadline = set(), time.monotonic() + 120
+    while len(seen) < 2 and time.monotonic() < deadline and process.poll() is None:
+        try:
+            seen.add(checkpoint.stat().st_mtime_ns)
+        except FileNotFoundError:
+            pass
+        time.sleep(0.01)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    assert len(seen) >= 2, "the run ended before its second checkpoint"
+    assert not (out / "long-chain" / "runs" / "ge" / "seed-0.csv").exists()
+    assert (
+        main(["run", str(path), "--out", str(out), "--checkpoint-every", "1", "--no-progress"])
+        == 0
+    )
+    assert csv_bytes(out) == csv_bytes(tmp_path / "whole")
+    summary = json.loads((out / "long-chain" / "runs" / "ge" / "seed-0.json").read_text())
+    whole = json.loads(
+        (tmp_path / "whole" / "long-chain" / "runs" / "ge" / "seed-0.json").read_text()
+    )
+    assert whole["resumed_at_env_step"] is None
+    assert 0 < summary["resumed_at_env_step"] < 20 * 10 * 39  # from the checkpoint, not from 0
+    left = [p.name for p in out.rglob(".*")]
+    assert left == [], left  # no temporary file, no checkpoint of the finished runs
