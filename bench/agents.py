@@ -128,7 +128,7 @@ def product_floor(agent) -> float:
 def normal_floor(agent) -> float:
     """Seconds of one step's standard normals: the gradient step's and acting's, per seed."""
     per_seed = agent.online.noise_size(BATCH) + agent.target.noise_size(BATCH)
-    per_seed += BATCH * agent.num_heads if agent.returns.noise_scale else 0
+    per_seed += BATCH * agent.num_heads if agent.returns.noisy else 0
     if agent.config.resample == "step":
         per_seed += agent.online.noise_size(1)
     if per_seed == 0:

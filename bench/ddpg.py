@@ -3,11 +3,11 @@
     pip install -c constraints.txt -e '.[bench]'
     python bench/ddpg.py [--steps N] [--seeds 1 8]
 
-Every agent trains on InvertedPendulum-v5 with 2 x 100 ReLU MLPs for actor and critic, batch 64,
-one gradient step per env step, Adam at 1e-3 for actor and critic, tau 0.005 and Gaussian
-action noise of std 0.1 for ``ddpg``. Ours run with 1 and 8 seeds in lockstep. Timing starts after the
-``learning_starts`` = 500 warm-up steps, so every measured step includes a gradient step. One
-torch thread, denormals flushed.
+Every agent trains on InvertedPendulum-v5 with 2 x 100 ReLU MLPs for actor and critic, batch
+64, one gradient step per env step, Adam at 1e-3 for actor and critic, tau 0.005 and Gaussian
+action noise of std 0.1 for ``ddpg``. Ours run with 1 and 8 seeds in lockstep. Timing starts
+after the ``learning_starts`` = 500 warm-up steps, so every measured step includes a gradient
+step. One torch thread, denormals flushed.
 
 Goals: ``ddpg`` >= 2x SB3's DDPG with one seed and >= 8x with 8 seeds (one core); ``ddpg-ge``
 <= 2.5x the cost of our ``ddpg`` at 8 seeds.

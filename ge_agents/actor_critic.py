@@ -58,11 +58,12 @@ class ActorCriticLearner(Learner):
         algorithm: Algorithm,
         observation_space: gym.Space,
         action_space: gym.Space,
-        config: LearnerConfig,
+        config: LearnerConfig | Sequence[LearnerConfig],
         seeds: Sequence[int],
         batched: bool,
     ):
         super().__init__(algorithm, observation_space, action_space, config, seeds, batched)
+        config = self.config  # the fields seeds share
         self.actor = QNetwork(
             DiracLinear,
             self.obs_dim,
@@ -166,7 +167,7 @@ class ActorCriticLearner(Learner):
         _, d_inputs = self.online.held_input_gradient(torch.cat([obs, action], dim=-1), dq)
         d_action = d_inputs[..., self.obs_dim :]
         d_out = d_action.mul_(self.half_range).mul_(1 - squashed.square())
-        self.actor.sample_backward(tape, d_out.unsqueeze(2), 0.0, self._actor_gradient[1])
+        self.actor.sample_backward(tape, d_out.unsqueeze(2), None, self._actor_gradient[1])
         return self._actor_gradient[0]
 
     def _actor_step(self, obs: torch.Tensor) -> None:

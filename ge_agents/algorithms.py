@@ -139,7 +139,8 @@ def make_agent(
         observation_space: a ``Box`` (flattened).
         action_space: a ``Discrete`` for the value learners, a bounded one-dimensional ``Box``
             for the ``ddpg`` family.
-        config: a ``LearnerConfig`` or a mapping of its fields (unknown fields are an error).
+        config: a ``LearnerConfig`` or a mapping of its fields (unknown fields are an error);
+            or a list of them, one per seed, differing only in ``config.PER_SEED_FIELDS``.
         seed: one seed, or a list of seeds to train in lockstep.
         num_seeds: with an int ``seed``, train seeds ``seed .. seed + num_seeds - 1`` in lockstep.
 
@@ -150,7 +151,11 @@ def make_agent(
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {sorted(ALGORITHMS)}, got {algorithm!r}")
-    if config is None:
+    if isinstance(config, list | tuple):
+        config = [
+            c if isinstance(c, LearnerConfig) else LearnerConfig.from_dict(c) for c in config
+        ]
+    elif config is None:
         config = LearnerConfig()
     elif not isinstance(config, LearnerConfig):
         config = LearnerConfig.from_dict(config)

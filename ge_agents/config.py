@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 NOISE_KINDS = ("independent", "factorized")
+PER_SEED_FIELDS = ("learning_rate", "epsilon", "sigma", "rho", "entropy_scale")
+"""Fields that are data, not shapes: seeds trained in one lockstep batch may differ in them."""
 RESAMPLE_KINDS = ("step", "episode")
 OPTIMIZERS = ("adam", "sgd")
 
@@ -106,6 +108,22 @@ class LearnerConfig:
     def replace(self, **changes: Any) -> LearnerConfig:
         """Return a copy with ``changes`` applied, checked like ``from_dict``."""
         return LearnerConfig.from_dict({**dataclasses.asdict(self), **changes})
+
+
+def shared_config(configs: typing.Sequence[LearnerConfig]) -> LearnerConfig:
+    """The config of seeds trained together: they may differ only in ``PER_SEED_FIELDS``.
+
+    Returns the first; a field outside ``PER_SEED_FIELDS`` that differs is a ``ValueError``.
+    """
+    first = dataclasses.asdict(configs[0])
+    for other in configs[1:]:
+        for key, value in dataclasses.asdict(other).items():
+            if key not in PER_SEED_FIELDS and value != first[key]:
+                raise ValueError(
+                    f"config field {key!r} differs between seeds trained together "
+                    f"({first[key]!r} and {value!r}); only {list(PER_SEED_FIELDS)} may"
+                )
+    return configs[0]
 
 
 def _type_matches(value: Any, annotation: Any) -> bool:

@@ -42,7 +42,7 @@ import torch
 from torch.autograd.graph import increment_version
 
 from ge_agents.buffers import ReplayBuffer
-from ge_agents.config import LearnerConfig
+from ge_agents.config import LearnerConfig, shared_config
 from ge_agents.networks import ROW_ALIGNMENT, QNetwork
 from ge_agents.posteriors import Noise
 
@@ -99,14 +99,24 @@ def make_optimizer(phi: torch.nn.Parameter, config: LearnerConfig) -> torch.opti
     return torch.optim.Adam([phi], lr=config.learning_rate, fused=True)
 
 
-def optimizer_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter) -> None:
+def optimizer_step(
+    optimizer: torch.optim.Optimizer,
+    phi: torch.nn.Parameter,
+    learning_rates: Sequence[float] | None = None,
+) -> None:
     """``optimizer.step()`` for the one parameter phi, calling fused Adam's kernel directly.
 
     The same kernel on the same state as ``torch.optim.Adam.step`` (so the same bits, and
     ``state_dict`` is untouched), without the optimizer's Python wrapper, which costs more than
     the kernel on one seed. The first step (state not yet made) and any other optimizer or
-    option go through ``step()``.
+    option go through ``step()``. With ``learning_rates`` (one per row of phi, not all equal)
+    the rows of each step size take their step apart (``_per_row_step``). SGD is always
+    phi <- phi - lr grad in place, row group by row group, the same bits either way.
     """
+    rates = learning_rates or [optimizer.param_groups[0]["lr"]] * phi.shape[0]
+    if isinstance(optimizer, torch.optim.SGD) or len(set(rates)) > 1:
+        _per_row_step(optimizer, phi, rates)
+        return
     state, group = optimizer.state.get(phi), optimizer.param_groups[0]
     plain_fused_adam = (
         isinstance(optimizer, torch.optim.Adam)
@@ -139,11 +149,55 @@ def optimizer_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter) ->
     )
 
 
+def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rates) -> None:
+    """One step in which row s of phi (a seed) moves with step size ``rates[s]``.
+
+    Adam and SGD are elementwise, so each group of rows with one step size takes the kernel's
+    step on views of its rows: the bits of a row are those of its seed stepped alone (rows are
+    padded to whole SIMD blocks). Adam's state is made as ``Adam.step`` makes it on first use.
+    """
+    groups: dict[float, list[int]] = {}
+    for row, rate in enumerate(rates):
+        groups.setdefault(rate, []).append(row)
+    if isinstance(optimizer, torch.optim.SGD):
+        for rate, rows in groups.items():
+            for row in rows:
+                phi.data[row].add_(phi.grad[row], alpha=-rate)
+        return
+    group, state = optimizer.param_groups[0], optimizer.state[phi]
+    if not state:
+        state["step"] = torch.tensor(0.0, dtype=torch.float32)
+        state["exp_avg"] = torch.zeros_like(phi, memory_format=torch.preserve_format)
+        state["exp_avg_sq"] = torch.zeros_like(phi, memory_format=torch.preserve_format)
+    beta1, beta2 = group["betas"]
+    state["step"].add_(1)
+    for rate, rows in groups.items():
+        torch._fused_adam_(
+            [phi.data[r] for r in rows],
+            [phi.grad[r] for r in rows],
+            [state["exp_avg"][r] for r in rows],
+            [state["exp_avg_sq"][r] for r in rows],
+            [],
+            [state["step"]] * len(rows),
+            amsgrad=False,
+            lr=rate,
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=group["maximize"],
+            grad_scale=None,
+            found_inf=None,
+        )
+
+
 class Learner:
     """S independent agents of one algorithm, trained in lockstep as one batched network.
 
     With ``batched=False`` (one seed) ``act`` takes one observation and returns an int, and
     ``observe`` takes scalars; with ``batched=True`` every argument has a leading axis of S.
+    ``config`` may be one config per seed, differing only in ``config.PER_SEED_FIELDS`` (grid
+    points of a sweep trained in one batch); each seed then trains exactly as it would alone.
     """
 
     action_dim: int | None = None
@@ -154,31 +208,40 @@ class Learner:
         algorithm: Algorithm,
         observation_space: gym.Space,
         action_space: gym.Space,
-        config: LearnerConfig,
+        config: LearnerConfig | Sequence[LearnerConfig],
         seeds: Sequence[int],
         batched: bool,
     ):
-        self.algorithm, self.config, self.seeds = algorithm, config, [int(s) for s in seeds]
+        self.seeds = [int(s) for s in seeds]
+        self.seed_configs = list(config) if isinstance(config, Sequence) else [config] * len(seeds)
+        if len(self.seed_configs) != len(self.seeds):
+            raise ValueError(f"{len(self.seed_configs)} configs for {len(self.seeds)} seeds")
+        self.algorithm, self.config = algorithm, shared_config(self.seed_configs)
         self.batched, self.num_seeds = batched, len(self.seeds)
+        self.learning_rates = [c.learning_rate for c in self.seed_configs]
+        self.epsilons = [c.epsilon for c in self.seed_configs]
         self.obs_dim, self.num_actions = self._check_spaces(observation_space, action_space)
         self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
         self.num_heads = config.num_heads if algorithm.ensemble else 1
-        self.returns = algorithm.returns(config)
+        self.returns = algorithm.returns(self.config)
+        if hasattr(self.returns, "sigma"):  # one sigma per seed
+            sigmas = tuple(c.sigma for c in self.seed_configs)
+            self.returns = dataclasses.replace(self.returns, sigma=sigmas)
         self.online = QNetwork(
-            algorithm.layer(config),
+            algorithm.layer(self.config),
             self.obs_dim + (self.action_dim or 0),
             self.num_actions,
-            config.hidden_sizes,
+            self.config.hidden_sizes,
             self.generators,
-            config.rho,
+            [c.rho for c in self.seed_configs],
             self.num_heads,
-            prior_scale=config.prior_scale if self.returns.regularized else None,
+            prior_scale=self.config.prior_scale if self.returns.regularized else None,
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._noise_buffer = self._gradient = None
-        self.optimizer = make_optimizer(self.online.phi, config)
+        self.optimizer = make_optimizer(self.online.phi, self.config)
         self.buffer = ReplayBuffer(
-            self.num_seeds, config.buffer_size, self.obs_dim, self.num_heads, self.action_dim
+            self.num_seeds, self.config.buffer_size, self.obs_dim, self.num_heads, self.action_dim
         )
         self.env_steps, self.updates = 0, 0
         self._loss_sums, self._loss_counts = np.zeros(self.num_seeds), np.zeros(self.num_seeds)
@@ -223,8 +286,8 @@ class Learner:
         """
         actions = np.atleast_2d(self.q_values(obs, explore)).argmax(axis=-1)
         if explore and self.algorithm.epsilon_greedy:
-            epsilon, num_actions = self.config.epsilon, self.num_actions
-            for s, rng in enumerate(self.rngs):
+            num_actions = self.num_actions
+            for s, (rng, epsilon) in enumerate(zip(self.rngs, self.epsilons, strict=True)):
                 u = rng.random()
                 if u < epsilon:
                     actions[s] = min(int(num_actions * u / epsilon), num_actions - 1)
@@ -262,10 +325,16 @@ class Learner:
         if done.any():
             self._start_episodes(np.flatnonzero(done))
 
-    def _entropy_scale(self) -> float:
-        """The weight of -KL(q || p) in GE's loss: ``entropy_scale``, or 1 / |B| by default."""
-        scale = self.config.entropy_scale
-        return 1.0 / len(self.buffer) if scale is None else scale
+    def _entropy_scale(self) -> torch.Tensor:
+        """Per seed (S,), the weight of -KL(q || p) in GE's loss: ``entropy_scale``, or 1 / |B|."""
+        size = len(self.buffer)
+        return torch.tensor(
+            [
+                1.0 / size if c.entropy_scale is None else c.entropy_scale
+                for c in self.seed_configs
+            ],
+            dtype=torch.float32,
+        )
 
     def _step_noise(self, batch_size: int) -> StepNoise:
         """Draw the normals of one gradient step, one call per seed into a reused buffer."""
@@ -273,7 +342,7 @@ class Learner:
         sizes = [
             self.online.noise_size(batch_size),
             self.target.noise_size(batch_size),
-            batch_size * heads if self.returns.noise_scale else 0,
+            batch_size * heads if self.returns.noisy else 0,
         ]
         total = sum(sizes)
         if total == 0:
@@ -301,7 +370,7 @@ class Learner:
         """
         next_q = self._next_values(batch, noise)
         if noise.returns is not None:
-            next_q.add_(noise.returns, alpha=self.returns.noise_scale)
+            next_q.addcmul_(noise.returns, self.returns.sigmas)
         bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
         return torch.addcmul(batch["reward"][..., None], bootstrap, next_q)
 
@@ -400,15 +469,16 @@ class Learner:
         Fused Adam writes phi without bumping its version counter, which keys the network's
         cached sigmas (``QNetwork.cached_params``), so the step bumps it.
         """
-        lr, scale_lr = self.config.learning_rate, self.config.scale_learning_rate
-        if scale_lr is None or scale_lr == lr or not self.online.scale_sizes:
-            optimizer_step(self.optimizer, self.online.phi)
+        rates, scale_lr = self.learning_rates, self.config.scale_learning_rate
+        if scale_lr is None or set(rates) == {scale_lr} or not self.online.scale_sizes:
+            optimizer_step(self.optimizer, self.online.phi, rates)
         else:
             start = sum(self.online.loc_sizes)
             scales = self.online.phi[:, start : start + sum(self.online.scale_sizes)]
             before = scales.clone()
-            optimizer_step(self.optimizer, self.online.phi)
-            scales.sub_(before).mul_(scale_lr / lr).add_(before)
+            optimizer_step(self.optimizer, self.online.phi, rates)
+            ratios = torch.tensor([[scale_lr / rate] for rate in rates], dtype=scales.dtype)
+            scales.sub_(before).mul_(ratios).add_(before)
         increment_version(self.online.phi)
 
     def sync_target(self) -> None:
@@ -449,7 +519,7 @@ class Learner:
         state = {
             "format": STATE_FORMAT,
             "algorithm": self.algorithm.name,
-            "config": dataclasses.asdict(self.config),
+            "config": self._config_record(),
             "seeds": self.seeds,
             "spaces": [self.obs_dim, self.num_actions],
             "counters": [self.env_steps, self.updates],
@@ -465,7 +535,13 @@ class Learner:
         state = _select_seeds(state, seed_index, self.num_seeds)
         for key in ("seeds", "numpy_streams", "torch_streams"):
             state[key] = state[key][seed_index : seed_index + 1]
+        state["config"] = dataclasses.asdict(self.seed_configs[seed_index])
         return state
+
+    def _config_record(self) -> dict | list[dict]:
+        """The config as saved: one mapping, or one per seed where seeds' configs differ."""
+        records = [dataclasses.asdict(c) for c in self.seed_configs]
+        return records[0] if all(r == records[0] for r in records) else records
 
     def save(self, path, seed_index: int | None = None) -> None:
         """Write ``state(seed_index)`` to ``path`` with ``torch.save``."""
@@ -488,7 +564,7 @@ class Learner:
         }
         if found != expected:
             raise ValueError(f"{path} holds {found}, this agent is {expected}")
-        if state["config"] != dataclasses.asdict(self.config):
+        if state["config"] != self._config_record():
             raise ValueError(f"{path} was saved with config {state['config']}")
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])

@@ -76,7 +76,7 @@ class QNetwork(nn.Module):
         num_actions: int,
         hidden_sizes: Sequence[int],
         generators: Sequence[torch.Generator],
-        rho: float,
+        rho: float | Sequence[float],
         num_heads: int = 1,
         prior_scale: float | None = None,
     ):
@@ -89,7 +89,7 @@ class QNetwork(nn.Module):
         self.num_outputs = num_heads * num_actions
         sizes = [obs_dim, *hidden_sizes, max(self.num_outputs, MIN_OUTPUT_WIDTH)]
         self.layers = nn.ModuleList(
-            layer(n_in, n_out, S, rho) for n_in, n_out in zip(sizes, sizes[1:], strict=False)
+            layer(n_in, n_out, S) for n_in, n_out in zip(sizes, sizes[1:], strict=False)
         )
         self.locs = [
             (i, n, s) for i, m in enumerate(self.layers) for n, s in m.loc_shapes().items()
@@ -101,7 +101,10 @@ class QNetwork(nn.Module):
         self.scale_sizes = [math.prod(shape) for _, _, shape in self.scales]
         used = sum(self.loc_sizes) + sum(self.scale_sizes)
         self.padding = -(-used // ROW_ALIGNMENT) * ROW_ALIGNMENT - used
-        self.phi = nn.Parameter(torch.stack([self._initial_row(g) for g in generators]))
+        rhos = [rho] * S if isinstance(rho, int | float) else list(rho)  # initial rho, per seed
+        self.phi = nn.Parameter(
+            torch.stack([self._initial_row(g, r) for g, r in zip(generators, rhos, strict=True)])
+        )
         self.prior_precision = None if prior_scale is None else self._prior_precision(prior_scale)
         self._cache: _ParamsCache | None = None
         self._draw_key = self._draw_buffer = self._draw_split = None
@@ -122,10 +125,10 @@ class QNetwork(nn.Module):
             ]
         )
 
-    def _initial_row(self, generator: torch.Generator) -> torch.Tensor:
+    def _initial_row(self, generator: torch.Generator, rho: float) -> torch.Tensor:
         """One seed's initial phi, drawn entry by entry from its generator, zero-padded."""
         values = [
-            self.layers[i].initial(name, generator).flatten()
+            self.layers[i].initial(name, generator, rho).flatten()
             for i, name, _ in self.locs + self.scales
         ]
         return torch.cat([*values, torch.zeros(self.padding)])
@@ -268,16 +271,17 @@ class QNetwork(nn.Module):
         second_moment = loc.square() + scale.square()
         return entropy - 0.5 * (second_moment * self.prior_precision).sum(dim=1)
 
-    def add_neg_kl_gradient(self, params, weight: float, grad: SplitPhi) -> None:
-        """Add ``weight`` times d neg_kl / d(mu, sigma) to the location and scale blocks of grad.
+    def add_neg_kl_gradient(self, params, weight: torch.Tensor, grad: SplitPhi) -> None:
+        """Add ``weight`` (one per seed, (S,) or (1,)) times d neg_kl / d(mu, sigma) to grad.
 
         dH/d sigma = 1 / sigma (Gaussian layers); the prior adds -mu / s^2 and -sigma / s^2.
         """
         scale, loc = params[2], params[3]
-        grad.scale_block.add_(self.entropy_gradient_of(scale), alpha=weight)
+        weight = weight.view(-1, 1)
+        grad.scale_block.addcmul_(self.entropy_gradient_of(scale), weight)
         if self.prior_precision is not None:
-            grad.loc_block.addcmul_(loc, self.prior_precision, value=-weight)
-            grad.scale_block.addcmul_(scale, self.prior_precision, value=-weight)
+            grad.loc_block.addcmul_(loc * self.prior_precision, weight, value=-1.0)
+            grad.scale_block.addcmul_(scale * self.prior_precision, weight, value=-1.0)
 
     # ---- the hand-derived gradient step ---------------------------------------------------------
 
@@ -295,7 +299,7 @@ class QNetwork(nn.Module):
             tape.append((saved, x))
         return self._outputs(x), tape
 
-    def sample_backward(self, tape: list, dq: torch.Tensor, d_neg_kl: float, grad: SplitPhi):
+    def sample_backward(self, tape: list, dq: torch.Tensor, d_neg_kl, grad: SplitPhi):
         """Write into ``grad`` the gradient in phi of L = sum(dq Q) + d_neg_kl sum(neg_kl).
 
         Q and ``tape`` came from ``sample_forward``, ``dq`` (S, B, K, A) is dL/dQ, and ``grad``
@@ -312,7 +316,7 @@ class QNetwork(nn.Module):
             )
             if i > 0:  # through the ReLU, as its autograd backward does: 0 where it output 0
                 dout = torch.ops.aten.threshold_backward(dx, tape[i - 1][1], 0.0)
-        if d_neg_kl:
+        if d_neg_kl is not None:  # (S,) or (1,): the KL term's weight per seed
             self.add_neg_kl_gradient(params, d_neg_kl, grad)
         if self.scale_transform_derivative is not None:  # d sigma / d rho
             grad.scale_block.mul_(self.scale_transform_derivative(self._cache.raw.scale_block))

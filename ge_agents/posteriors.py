@@ -98,7 +98,7 @@ class DiracLinear(nn.Module):
     reads_variance = False
     """Whether a ``SAMPLE`` pass reads sigma^2: the network's cache then supplies it."""
 
-    def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float = 0.0):
+    def __init__(self, in_features: int, out_features: int, num_seeds: int):
         super().__init__()
         self.in_features, self.out_features = in_features, out_features
 
@@ -110,7 +110,7 @@ class DiracLinear(nn.Module):
         """Per-seed shapes of this layer's scale entries of phi (none for a Dirac)."""
         return {}
 
-    def initial(self, name: str, generator: torch.Generator) -> torch.Tensor:
+    def initial(self, name: str, generator: torch.Generator, rho: float) -> torch.Tensor:
         """PyTorch's default initial value of one seed's location entry ``name``."""
         return _uniform(self.loc_shapes()[name], self.in_features, generator)
 
@@ -171,9 +171,8 @@ class GaussianLinear(DiracLinear):
     scale_transform_derivative = staticmethod(torch.sigmoid)  # d softplus(rho) / d rho
     reads_variance = True
 
-    def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float):
+    def __init__(self, in_features: int, out_features: int, num_seeds: int):
         super().__init__(in_features, out_features, num_seeds)
-        self.rho = float(rho)
         self.register_buffer("weight_eps", torch.zeros(num_seeds, in_features, out_features))
         self.register_buffer("bias_eps", torch.zeros(num_seeds, 1, out_features))
 
@@ -191,10 +190,10 @@ class GaussianLinear(DiracLinear):
             "bias_sigma": (1, self.out_features),
         }
 
-    def initial(self, name: str, generator: torch.Generator) -> torch.Tensor:
-        """Means as PyTorch's default init; every rho at the configured ``rho``."""
+    def initial(self, name: str, generator: torch.Generator, rho: float) -> torch.Tensor:
+        """Means as PyTorch's default init; every rho at the seed's ``rho``."""
         if name.endswith("_sigma"):
-            return torch.full(self.scale_shapes()[name], self.rho)
+            return torch.full(self.scale_shapes()[name], float(rho))
         return _uniform(self.loc_shapes()[name], self.in_features, generator)
 
     def noise_shape(self, batch: int) -> tuple[int, ...]:
@@ -304,15 +303,15 @@ class FactorizedLinear(DiracLinear):
     as in the NoisyNet paper; ``rho`` is not used.
     """
 
-    def __init__(self, in_features: int, out_features: int, num_seeds: int, rho: float = 0.0):
+    def __init__(self, in_features: int, out_features: int, num_seeds: int):
         super().__init__(in_features, out_features, num_seeds)
         self.register_buffer("held_eps", torch.zeros(num_seeds, 1, in_features + out_features))
 
     loc_shapes = GaussianLinear.loc_shapes
     scale_shapes = GaussianLinear.scale_shapes
 
-    def initial(self, name: str, generator: torch.Generator) -> torch.Tensor:
-        """Means as PyTorch's default init; stds sigma_0 / sqrt(in)."""
+    def initial(self, name: str, generator: torch.Generator, rho: float) -> torch.Tensor:
+        """Means as PyTorch's default init; stds sigma_0 / sqrt(in) (``rho`` is not used)."""
         if name.endswith("_sigma"):
             value = FACTORIZED_SIGMA0 / math.sqrt(self.in_features)
             return torch.full(self.scale_shapes()[name], value)

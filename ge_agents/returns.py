@@ -7,6 +7,7 @@ gives its loss's gradient by hand, d loss / dq and d loss / d neg_kl, for the tr
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -63,17 +64,17 @@ class PointReturn:
 
     regularized = False
     """Whether the loss has the -KL(q || p) term (so the network computes it)."""
-    noise_scale = 0.0
-    """Targets are x = r + gamma (Q(s', a') + noise_scale * eps): no noise."""
+    noisy = False
+    """Whether targets are x = r + gamma (Q(s', a') + sigma eps): not for a point return."""
 
     def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
         """Squared TD error per seed; a point return ignores the KL term."""
         return squared_td_loss(q, target, mask)
 
     def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
-        """(``loss``, d loss / dq, d loss / d neg_kl), sharing their work."""
+        """(``loss``, d loss / dq, d loss / d neg_kl: None, no KL term), sharing their work."""
         loss, dq = squared_td_loss_and_gradient(q, target, mask)
-        return loss, dq, 0.0
+        return loss, dq, None
 
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """No noise: x = r + gamma Q(s', a')."""
@@ -82,29 +83,46 @@ class PointReturn:
 
 @dataclass(frozen=True)
 class GaussianReturn:
-    """Z(s, a) = N(Q(s, a), sigma^2) with fixed sigma (Section 4.3)."""
+    """Z(s, a) = N(Q(s, a), sigma^2) with fixed sigma (Section 4.3).
 
-    sigma: float
+    ``sigma`` is one value for every seed, or a tuple of one per seed (grid points of a sweep
+    sharing a lockstep batch); the arithmetic is per seed either way, so a seed's bits do not
+    depend on its batch-mates'. ``entropy_scale`` is a tensor of one weight per seed, or one.
+    """
+
+    sigma: float | tuple[float, ...]
     noisy_targets: bool = True
     regularized = True
 
     @property
-    def noise_scale(self) -> float:
-        """Targets are x = r + gamma (Q(s', a') + noise_scale * eps): sigma, or 0 without noise."""
-        return self.sigma if self.noisy_targets else 0.0
+    def noisy(self) -> bool:
+        """Whether targets are x = r + gamma (Q(s', a') + sigma eps) (Algorithm 2, line 10)."""
+        return self.noisy_targets
+
+    @functools.cached_property
+    def sigmas(self) -> torch.Tensor:
+        """The std sigma per seed (or one for all), shape (S, 1, 1) or (1, 1, 1)."""
+        values = self.sigma if isinstance(self.sigma, tuple) else (self.sigma,)
+        return torch.tensor(values, dtype=torch.float32).view(-1, 1, 1)
+
+    @functools.cached_property
+    def _two_variances(self) -> torch.Tensor:
+        """2 sigma^2 per seed, shape (S,) or (1,), rounded once from the exact value."""
+        values = self.sigma if isinstance(self.sigma, tuple) else (self.sigma,)
+        return torch.tensor([2 * s**2 for s in values], dtype=torch.float32)
 
     def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
-        """GE's loss per seed."""
-        return ge_loss(q, target, mask, self.sigma, neg_kl, entropy_scale)
+        """GE's loss per seed (``ge_loss``)."""
+        return squared_td_loss(q, target, mask) / self._two_variances - entropy_scale * neg_kl
 
     def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
         """(``loss``, d loss / dq, d loss / d neg_kl), sharing their work."""
         squared, dq = squared_td_loss_and_gradient(q, target, mask)
-        loss = squared / (2 * self.sigma**2) - entropy_scale * neg_kl  # as ``ge_loss`` rounds
-        return loss, dq.div_(2 * self.sigma**2), -entropy_scale
+        loss = squared / self._two_variances - entropy_scale * neg_kl  # as ``loss`` rounds
+        return loss, dq.div_(self._two_variances.view(-1, 1, 1)), -entropy_scale
 
     def target_noise(self, shape, generators) -> torch.Tensor | float:
         """Return sigma * eps, eps ~ N(0, 1) per seed from its generator: a sample of Z(s', a')."""
-        if not self.noise_scale:
+        if not self.noisy:
             return 0.0
-        return self.noise_scale * per_seed_normal(generators, shape)
+        return self.sigmas.view(-1, *([1] * len(shape))) * per_seed_normal(generators, shape)

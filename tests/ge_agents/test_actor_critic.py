@@ -78,7 +78,7 @@ def test_each_actor_update_follows_a_freshly_sampled_critic(algorithm):
 def test_ddpg_actor_loss_reads_the_critic_mean():
     # A Dirac critic has one theta: the held pass is the plain pass.
     agent = agent_for("ddpg")
-    obs = torch.rand(1, 5, 3)
+    obs = torch.rand(1, 5, 3, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         action = agent.policy(agent.actor, agent.actor.cached_params(), obs)
         q = agent.online.q(
@@ -192,6 +192,6 @@ def test_spaces_that_do_not_fit_are_refused_with_the_argument_named():
 def test_hand_derived_actor_gradient_matches_autograd_through_the_held_critic(algorithm, noise):
     agent = agent_for(algorithm, seed=[0, 1], noise=noise)
     agent.online.resample(torch.arange(2), agent.generators)
-    obs = torch.rand(2, 16, 3) * 4 - 2
+    obs = torch.rand(2, 16, 3, generator=torch.Generator().manual_seed(0)) * 4 - 2
     (expected,) = torch.autograd.grad(agent.actor_loss(obs).sum(), agent.actor.phi)
     torch.testing.assert_close(agent.actor_gradient(obs), expected, rtol=1e-4, atol=1e-7)

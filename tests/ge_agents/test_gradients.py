@@ -52,7 +52,7 @@ def layer_dicts(layer, entries):
 def layer_inputs(layer_class):
     """A layer, its normals and float64 inputs x, locations and (positive) scales."""
     generator = torch.Generator().manual_seed(0)
-    layer = layer_class(IN, OUT, SEEDS, rho=-1.0).double()
+    layer = layer_class(IN, OUT, SEEDS).double()
     noise_shape = layer.noise_shape(BATCH)
     eps = torch.randn(SEEDS, *noise_shape, generator=generator, dtype=torch.float64)
     x = torch.randn(SEEDS, BATCH, IN, generator=generator, dtype=torch.float64)

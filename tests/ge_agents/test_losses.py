@@ -21,7 +21,7 @@ def two_parameter_layer(mu_w, mu_b, rho_w, rho_b):
         "weight_sigma": sigmas[:, :1].view(1, 1, 1),
         "bias_sigma": sigmas[:, 1:].view(1, 1, 1),
     }
-    return GaussianLinear(1, 1, num_seeds=1, rho=0.0), loc, scale, sigmas
+    return GaussianLinear(1, 1, num_seeds=1), loc, scale, sigmas
 
 
 def test_ge_loss_equals_the_hand_computed_formula_for_two_parameters():

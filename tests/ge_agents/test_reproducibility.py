@@ -65,3 +65,53 @@ def test_seed_alone_and_in_a_lockstep_batch_of_4_give_the_same_run(algorithm):
     np.testing.assert_array_equal(alone_actions[:, 0], batch_actions[:, 1])
     for a, b in zip(alone.online.parameters(), batch.online.parameters(), strict=True):
         assert torch.equal(a[0], b[1])  # bit for bit (the issue asks for 1e-4)
+
+
+PER_SEED = [
+    ("dqn", {"learning_rate": [1e-3, 3e-4], "epsilon": [0.1, 0.4]}),
+    ("ge", {"sigma": [0.01, 0.1], "rho": [-4.0, -2.0]}),
+    ("ge", {"entropy_scale": [None, 1e-3], "learning_rate": [1e-3, 1e-4]}),
+    ("ge", {"learning_rate": [1e-5, 3e-6], "optimizer": ["sgd", "sgd"]}),  # SGD: 1e-3 diverges
+    ("noisynet", {"rho": [-6.0, -3.0], "learning_rate": [5e-4, 1e-3]}),
+    ("ddpg-ge", {"sigma": [0.1, 0.01], "learning_rate": [1e-3, 1e-4]}),
+]
+
+
+@pytest.mark.parametrize(
+    "algorithm, values", PER_SEED, ids=[f"{a}-{'-'.join(v)}" for a, v in PER_SEED]
+)
+def test_seeds_with_their_own_data_fields_in_one_batch_train_as_each_alone(algorithm, values):
+    steps, seeds = 300, [3, 4]
+    configs = [{k: v[i] for k, v in values.items()} | {"learning_starts": 50} for i in range(2)]
+
+    def train(seeds, configs):
+        envs = [task_env(algorithm) for _ in seeds]
+        agent = make_agent(
+            algorithm, envs[0].observation_space, envs[0].action_space, configs, seeds
+        )
+        obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)])
+        actions = []
+        for _ in range(steps):
+            action = agent.act(obs)
+            out = [e.step(a) for e, a in zip(envs, action, strict=True)]
+            next_obs = np.stack([o[0] for o in out])
+            term, trunc = (np.array([o[i] for o in out]) for i in (2, 3))
+            agent.observe(obs, action, [o[1] for o in out], next_obs, term, trunc)
+            agent.update()
+            for i in np.flatnonzero(term | trunc):
+                next_obs[i] = envs[i].reset()[0]
+            obs = next_obs
+            actions.append(np.asarray(action))
+        return np.stack(actions), agent
+
+    batch_actions, batch = train(seeds, configs)
+    for i, seed in enumerate(seeds):
+        alone_actions, alone = train([seed], [configs[i]])
+        np.testing.assert_array_equal(alone_actions[:, 0], batch_actions[:, i])
+        assert torch.equal(alone.online.phi[0], batch.online.phi[i]), seed
+
+
+def test_seeds_trained_together_may_differ_only_in_data_fields():
+    env = task_env("ge")
+    with pytest.raises(ValueError, match="config field 'batch_size' differs between seeds"):
+        make_agent("ge", env.observation_space, env.action_space, [{}, {"batch_size": 32}], [0, 1])
