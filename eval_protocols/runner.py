@@ -28,6 +28,7 @@ from __future__ import annotations
 import concurrent.futures
 import copy
 import dataclasses
+import hashlib
 import importlib
 import json
 import math
@@ -53,6 +54,7 @@ from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
 from eval_protocols.tuning import select
 from ge_agents import make_agent
+from ge_agents.config import PER_SEED_FIELDS
 from ge_agents.training import Episode, result_row, train_lockstep, write_atomic
 from ge_envs.chain_mdp import episode_length
 
@@ -107,18 +109,33 @@ class Job:
     """One lockstep batch: a run of a protocol and the seeds it trains together."""
 
     protocol: Protocol
-    run: Run
-    seeds: tuple[int, ...]
+    members: tuple[tuple[Run, int], ...]
+    """(run, seed) per row of the lockstep batch: one agent's seeds, of one or more grid points."""
     out: Path
     record_wall_time: bool = False
     checkpoint_every: int = 0
     """Save the job every this many iterations (0: never), to resume it after a kill."""
 
     @property
+    def algorithm(self) -> str:
+        """The algorithm all members share."""
+        return self.members[0][0].algorithm
+
+    @property
+    def keys(self) -> list[str]:
+        """``<label>/seed-<s>`` of each member, as the sweep's statuses name runs."""
+        return [f"{run.label}/seed-{seed}" for run, seed in self.members]
+
+    def path(self, index: int, suffix: str) -> Path:
+        """Member ``index``'s file ``runs/<label>/seed-<s><suffix>``."""
+        run, seed = self.members[index]
+        return run_dir(self.out, self.protocol, run) / f"seed-{seed}{suffix}"
+
+    @property
     def checkpoint_path(self) -> Path:
-        """``runs/<label>/.checkpoint-seeds-<s>-<s>.pt``: this batch's last checkpoint."""
-        seeds = "-".join(map(str, self.seeds))
-        return run_dir(self.out, self.protocol, self.run) / f".checkpoint-seeds-{seeds}.pt"
+        """``runs/.checkpoint-<hash of the members>.pt``: this batch's last checkpoint."""
+        digest = hashlib.sha1("|".join(self.keys).encode()).hexdigest()[:16]
+        return Path(self.out) / self.protocol.folder / "runs" / f".checkpoint-{digest}.pt"
 
 
 class OutsideAgent:
@@ -180,18 +197,38 @@ class TrajectoryRecorder(gym.Wrapper):
 def plan(
     protocol: Protocol, out: Path, record_wall_time: bool = False, checkpoint_every: int = 0
 ) -> list[Job]:
-    """Every job of ``protocol`` whose runs are not all finished under ``out``."""
+    """Every job of ``protocol`` whose runs are not all finished under ``out``.
+
+    An agent's (grid point, seed) runs are cut into lockstep batches of at most ``MAX_LOCKSTEP``
+    in grid order, then seed order. Grid points that differ only in data fields
+    (``PER_SEED_FIELDS``: learning rate, epsilon, sigma, rho, entropy scale) share batches, since
+    each seed trains as it would alone; a grid over any other field batches each point apart.
+    The cut does not depend on what is finished; a resumed sweep trains the missing members.
+    """
     jobs = []
-    for run in protocol.runs():
-        size = 1 if is_outside_agent(run.algorithm) else MAX_LOCKSTEP
-        for start in range(0, len(protocol.seeds), size):
-            batch = protocol.seeds[start : start + size]
-            todo = tuple(
-                s for s in batch if not (run_dir(out, protocol, run) / f"seed-{s}.csv").exists()
-            )
-            if todo:
-                jobs.append(Job(protocol, run, todo, out, record_wall_time, checkpoint_every))
+    for label in protocol.agents:
+        runs = [run for run in protocol.runs() if run.agent == label]
+        groups = [runs] if _shares_batches(protocol, label) else [[run] for run in runs]
+        for group in groups:
+            members = [(run, seed) for run in group for seed in protocol.seeds]
+            size = 1 if is_outside_agent(group[0].algorithm) else MAX_LOCKSTEP
+            for start in range(0, len(members), size):
+                todo = tuple(
+                    (run, seed)
+                    for run, seed in members[start : start + size]
+                    if not (run_dir(out, protocol, run) / f"seed-{seed}.csv").exists()
+                )
+                if todo:
+                    jobs.append(Job(protocol, todo, out, record_wall_time, checkpoint_every))
     return jobs
+
+
+def _shares_batches(protocol: Protocol, label: str) -> bool:
+    """Whether the grid points of agent ``label`` may train in one lockstep batch."""
+    axes = protocol.grid.get(label, {})
+    return not is_outside_agent(protocol.agents[label].algorithm) and all(
+        axis in PER_SEED_FIELDS for axis in axes
+    )
 
 
 # Relative cost of one lockstep env step (with its gradient step) per algorithm, dqn = 1:
@@ -238,12 +275,12 @@ def expected_cost(job: Job) -> float:
     """
     protocol = job.protocol
     steps = protocol.budget.episodes * horizon(protocol.env_id, protocol.env_kwargs)
-    return steps * STEP_COST.get(job.run.algorithm, 1.0) * math.sqrt(len(job.seeds))
+    return steps * STEP_COST.get(job.algorithm, 1.0) * math.sqrt(len(job.members))
 
 
 def schedule(jobs: Iterable[Job]) -> list[Job]:
     """``jobs`` longest expected first (so workers finish together); ties by name and seeds."""
-    return sorted(jobs, key=lambda j: (-expected_cost(j), j.protocol.name, j.run.label, j.seeds))
+    return sorted(jobs, key=lambda j: (-expected_cost(j), j.protocol.name, j.keys))
 
 
 def _versions() -> dict[str, str]:
@@ -257,26 +294,27 @@ def _versions() -> dict[str, str]:
     return versions
 
 
-def _make_agent(run: Run, env: gym.Env, agent_seeds: list[int]):
-    """Our ``make_agent`` for a built-in algorithm, or an outside agent's factory."""
-    if is_outside_agent(run.algorithm):
-        factory = load_outside_agent(run.algorithm)
+def _make_agent(job: Job, env: gym.Env, agent_seeds: list[int]):
+    """Our ``make_agent`` for a built-in algorithm (a config per member), or an outside agent."""
+    configs = [dict(run.config) for run, _ in job.members]
+    if is_outside_agent(job.algorithm):
+        factory = load_outside_agent(job.algorithm)
         return OutsideAgent(
-            factory(env.observation_space, env.action_space, dict(run.config), agent_seeds[0])
+            factory(env.observation_space, env.action_space, configs[0], agent_seeds[0])
         )
     return make_agent(
-        run.algorithm, env.observation_space, env.action_space, run.config, seed=agent_seeds
+        job.algorithm, env.observation_space, env.action_space, configs, seed=agent_seeds
     )
 
 
 def _initial_greedy_reaches(
-    protocol: Protocol, run: Run, agent, env: gym.Env, count: int
+    protocol: Protocol, algorithm: str, agent, env: gym.Env, count: int
 ) -> list[bool | None]:
     """Chain only: whether each seed's untrained greedy policy reaches sN (a "lucky" start).
 
     Not asked of outside agents: their greedy acting might draw from their random streams.
     """
-    if not protocol.env_id.endswith("ChainMDP-v0") or is_outside_agent(run.algorithm):
+    if not protocol.env_id.endswith("ChainMDP-v0") or is_outside_agent(algorithm):
         return [None] * count
     reaches = []
     for i in range(count):
@@ -299,32 +337,31 @@ def _is_finite(agent, i: int) -> bool:
     return online is None or bool(torch.isfinite(online.phi[i]).all())
 
 
-def execute(job: Job, episodes_done=None, files: Files | None = None) -> dict[int, str]:
-    """Train one lockstep batch and write its files; return {seed: "done" | failure reason}.
+def execute(job: Job, episodes_done=None, files: Files | None = None) -> dict[str, str]:
+    """Train one lockstep batch and write its files; {"<label>/seed-<s>": "done" | reason}.
 
     ``episodes_done.put(1)``, if given (a queue), is called after every training episode. The
     files go through ``files`` (default: written under ``job.out`` here).
     """
-    protocol, run = job.protocol, job.run
+    protocol = job.protocol
     files = files or Files(job.out)
-    seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for s in job.seeds]
+    seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for run, s in job.members]
     try:
         return _train_and_write(job, seeds, episodes_done, files)
     except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
         return record_failure(job, traceback.format_exc(), files)
 
 
-def record_failure(job: Job, reason: str, files: Files | None = None) -> dict[int, str]:
+def record_failure(job: Job, reason: str, files: Files | None = None) -> dict[str, str]:
     """Write the reason beside every run of ``job`` that did not finish; return the statuses."""
     files = files or Files(job.out)
-    folder = run_dir(job.out, job.protocol, job.run)
     statuses = {}
-    for seed in job.seeds:
-        if files.exists(folder / f"seed-{seed}.csv"):
-            statuses[seed] = "done"
+    for i, key in enumerate(job.keys):
+        if files.exists(job.path(i, ".csv")):
+            statuses[key] = "done"
             continue
-        files.write(folder / f"seed-{seed}.failed.txt", reason)
-        statuses[seed] = reason.strip().splitlines()[-1]
+        files.write(job.path(i, ".failed.txt"), reason)
+        statuses[key] = reason.strip().splitlines()[-1]
     return statuses
 
 
@@ -349,21 +386,23 @@ class RunRecorder:
     def __init__(self, job: Job, agent, envs: list[gym.Env], files: Files, episodes_done=None):
         self.job, self.agent, self.envs, self.episodes_done = job, agent, envs, episodes_done
         self.files = files
-        self.index = {seed: i for i, seed in enumerate(job.seeds)}
-        self.rows = {seed: [] for seed in job.seeds}
-        self.visits = {seed: [] for seed in job.seeds}
-        self.trajectories = {seed: [] for seed in job.seeds}
-        self.training_log = {seed: [] for seed in job.seeds}
+        members = range(len(job.members))  # episodes carry the member's index as their seed
+        self.rows = {i: [] for i in members}
+        self.visits = {i: [] for i in members}
+        self.trajectories = {i: [] for i in members}
+        self.training_log = {i: [] for i in members}
         self.failed: dict[int, str] = {}
 
     def record(self, episode: Episode) -> None:
         """``train_lockstep``'s ``on_episode``: one result row, and visits and trajectories."""
-        protocol, run, seed = self.job.protocol, self.job.run, episode.seed
-        if seed in self.failed:
+        i, protocol = episode.seed, self.job.protocol
+        run, seed = self.job.members[i]
+        if i in self.failed:
             return
-        if not _is_finite(self.agent, self.index[seed]):
-            self.failed[seed] = f"non-finite parameters (NaN loss) by env step {episode.env_steps}"
+        if not _is_finite(self.agent, i):
+            self.failed[i] = f"non-finite parameters (NaN loss) by env step {episode.env_steps}"
             return
+        episode = dataclasses.replace(episode, seed=seed)
         metric = ge_envs.paper_metric(
             protocol.env_id, episode.episode_return, episode.length, episode.terminated
         )
@@ -379,13 +418,13 @@ class RunRecorder:
         )
         if not self.job.record_wall_time:
             row["wall_s"] = ""  # wall time is in the summary; the CSV stays byte-identical
-        self.rows[seed].append(row)
+        self.rows[i].append(row)
         if episode.phase == "train":
-            self._record_states(episode, row["iteration"])
+            self._record_states(i, episode, row["iteration"])
             if (episode.episode + 1) % per_iteration == 0 and hasattr(self.agent, "diagnostics"):
-                entry = self.agent.diagnostics(self.index[seed])
+                entry = self.agent.diagnostics(i)
                 log = {"iteration": row["iteration"], "env_steps": episode.env_steps, **entry}
-                self.training_log[seed].append(log)
+                self.training_log[i].append(log)
 
     def state(self) -> dict:
         """What has been recorded so far, for a checkpoint."""
@@ -397,51 +436,50 @@ class RunRecorder:
         for key, value in state.items():
             setattr(self, key, value)
 
-    def _record_states(self, episode: Episode, iteration: int) -> None:
-        env, seed = self.envs[self.index[episode.seed]], episode.seed
+    def _record_states(self, i: int, episode: Episode, iteration: int) -> None:
+        env = self.envs[i]
         if self.episodes_done is not None:
             self.episodes_done.put(1)
         if self.job.protocol.metrics.state_visits:
             visited = env.get_wrapper_attr("visited")
             states = (int(s in visited) for s in range(env.unwrapped.n))
-            self.visits[seed].append([episode.episode, *states])
+            self.visits[i].append([episode.episode, *states])
         if iteration in self.job.protocol.metrics.trajectory_iterations:
             for step, obs in enumerate(env.get_wrapper_attr("observations")):
-                self.trajectories[seed].append([iteration, episode.episode, step, *obs])
+                self.trajectories[i].append([iteration, episode.episode, step, *obs])
 
-    def write(self, seed: int, summary: dict) -> str:
-        """Write one run's files (its CSV last: its presence marks the run done)."""
-        folder, files = run_dir(self.job.out, self.job.protocol, self.job.run), self.files
-        if seed in self.failed:
-            files.write(folder / f"seed-{seed}.failed.txt", self.failed[seed] + "\n")
-            return self.failed[seed]
+    def write(self, i: int, summary: dict) -> str:
+        """Write member i's files (its CSV last: its presence marks the run done)."""
+        job, files = self.job, self.files
+        if i in self.failed:
+            files.write(job.path(i, ".failed.txt"), self.failed[i] + "\n")
+            return self.failed[i]
         env = self.envs[0]
-        if self.job.protocol.metrics.state_visits:
+        if job.protocol.metrics.state_visits:
             header = ["episode", *(f"s{k + 1}" for k in range(env.unwrapped.n))]
-            files.write(folder / f"seed-{seed}.visits.csv", csv_text(header, self.visits[seed]))
-        if self.job.protocol.metrics.trajectory_iterations:
+            files.write(job.path(i, ".visits.csv"), csv_text(header, self.visits[i]))
+        if job.protocol.metrics.trajectory_iterations:
             dim = int(np.prod(env.observation_space.shape))
             header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
-            path = folder / f"seed-{seed}.trajectories.csv"
-            files.write(path, csv_text(header, self.trajectories[seed]))
-        if self.training_log[seed]:
-            log = self.training_log[seed]
+            files.write(job.path(i, ".trajectories.csv"), csv_text(header, self.trajectories[i]))
+        if self.training_log[i]:
+            log = self.training_log[i]
             rows = [list(entry.values()) for entry in log]
-            files.write(folder / f"seed-{seed}.training.csv", csv_text(list(log[0]), rows))
-        files.write(folder / f"seed-{seed}.json", json.dumps(summary, indent=2) + "\n")
-        files.write(folder / f"seed-{seed}.csv", results_text(self.rows[seed]))
-        files.remove(folder / f"seed-{seed}.failed.txt")
+            files.write(job.path(i, ".training.csv"), csv_text(list(log[0]), rows))
+        files.write(job.path(i, ".json"), json.dumps(summary, indent=2) + "\n")
+        files.write(job.path(i, ".csv"), results_text(self.rows[i]))
+        files.remove(job.path(i, ".failed.txt"))
         return "done"
 
 
-def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, str]:
-    protocol, run, budget = job.protocol, job.run, job.protocol.budget
-    envs = _make_envs(protocol, len(job.seeds), record=True)
-    eval_envs = _make_envs(protocol, len(job.seeds), record=False)
+def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, str]:
+    protocol, budget, count = job.protocol, job.protocol.budget, len(job.members)
+    envs = _make_envs(protocol, count, record=True)
+    eval_envs = _make_envs(protocol, count, record=False)
     saved = _load_checkpoint(job)
     if saved is None:
-        agent = _make_agent(run, envs[0], [s.agent_seed for s in seeds])
-        initial = _initial_greedy_reaches(protocol, run, agent, eval_envs[0], len(job.seeds))
+        agent = _make_agent(job, envs[0], [s.agent_seed for s in seeds])
+        initial = _initial_greedy_reaches(protocol, job.algorithm, agent, eval_envs[0], count)
     else:
         agent, initial = saved["agent"], saved["initial"]
     recorder = RunRecorder(job, agent, envs, files, episodes_done)
@@ -449,7 +487,7 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, 
         recorder.restore(saved["recorder"])
 
     def checkpoint(state) -> None:
-        content = {"seeds": list(job.seeds), "agent": agent, "initial": initial}
+        content = {"members": job.keys, "agent": agent, "initial": initial}
         content.update(loop=state, recorder=recorder.state())
         write_atomic(job.checkpoint_path, lambda f: torch.save(content, f), mode="wb")
 
@@ -465,7 +503,7 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, 
         eval_episodes=budget.eval_episodes,
         episodes_per_iteration=budget.episodes_per_iteration,
         progress=False,
-        seeds=list(job.seeds),
+        seeds=list(range(count)),  # episodes name their member; the recorder maps it back
         eval_env_seeds=[s.eval_env_seed for s in seeds],
         checkpoint=checkpoint if job.checkpoint_every else None,
         checkpoint_every=job.checkpoint_every,
@@ -473,29 +511,35 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[int, 
     )
     common = {
         "protocol": protocol.name,
-        "run": run.label,
-        "agent": run.agent,
-        "grid_point": run.grid_point,
-        "algorithm": run.algorithm,
-        "config": run.config,
-        "lockstep_batch": list(job.seeds),
+        "lockstep_batch": job.keys,
         "episodes": budget.episodes,
         "wall_s": round(time.perf_counter() - start, 3),
         "resumed_at_env_step": resumed_at,
         "versions": _versions(),
     }
-    statuses = {
-        seed: recorder.write(
-            seed, {**common, "seed": seed, **derived._asdict(), "initial_greedy_reaches": reached}
-        )
-        for seed, derived, reached in zip(job.seeds, seeds, initial, strict=True)
-    }
+    statuses = {}
+    for i, ((run, seed), derived, reached) in enumerate(
+        zip(job.members, seeds, initial, strict=True)
+    ):
+        summary = {
+            "protocol": protocol.name,
+            "run": run.label,
+            "agent": run.agent,
+            "grid_point": run.grid_point,
+            "algorithm": run.algorithm,
+            "config": run.config,
+            **common,
+            "seed": seed,
+            **derived._asdict(),
+            "initial_greedy_reaches": reached,
+        }
+        statuses[job.keys[i]] = recorder.write(i, summary)
     job.checkpoint_path.unlink(missing_ok=True)
     return statuses
 
 
 def _load_checkpoint(job: Job) -> dict | None:
-    """The job's last checkpoint, if checkpoints are on and it saved one for these seeds.
+    """The job's last checkpoint, if checkpoints are on and it saved one for these members.
 
     It holds pickled objects (the agent whole), so ``weights_only=False``: it is this package's
     own file in the results folder, as trusted as the code that wrote it.
@@ -504,17 +548,20 @@ def _load_checkpoint(job: Job) -> dict | None:
     if not job.checkpoint_every or not path.exists():
         return None
     saved = torch.load(path, weights_only=False)
-    return saved if saved.get("seeds") == list(job.seeds) else None
+    return saved if saved.get("members") == job.keys else None
 
 
 def clean_stale_files(protocol: Protocol, out: Path) -> None:
-    """Remove what a killed sweep left: half-written temp files, checkpoints of finished runs."""
+    """Remove what a killed sweep left: half-written temp files, checkpoints no job will read.
+
+    A checkpoint is kept only if it belongs to a batch that is still to train (``plan``).
+    """
     folder = Path(out) / protocol.folder / "runs"
     for path in folder.glob("*/.*.tmp"):
         path.unlink(missing_ok=True)
-    for path in folder.glob("*/.checkpoint-seeds-*.pt"):
-        seeds = path.name.removeprefix(".checkpoint-seeds-").removesuffix(".pt").split("-")
-        if all((path.parent / f"seed-{s}.csv").exists() for s in seeds):
+    wanted = {job.checkpoint_path for job in plan(protocol, out)}
+    for path in folder.glob(".checkpoint-*.pt"):
+        if path not in wanted:
             path.unlink(missing_ok=True)
 
 
@@ -633,15 +680,17 @@ def _run_jobs(
         f"{names[0]}{phase} runs" if len(names) == 1 else f"{phase} runs of {len(names)} protocols"
     )
     bar = tqdm(
-        total=sum(len(j.seeds) for j in todo), desc=desc.strip(), unit="run", disable=not progress
+        total=sum(len(j.members) for j in todo),
+        desc=desc.strip(),
+        unit="run",
+        disable=not progress,
     )
-    total_episodes = sum(len(j.seeds) * j.protocol.budget.episodes for j in todo)
+    total_episodes = sum(len(j.members) * j.protocol.budget.episodes for j in todo)
     episodes = tqdm(total=total_episodes, desc="episodes", unit="ep", disable=not progress)
     results: dict[str, dict[str, str]] = {name: {} for name in names}
 
-    def collect(job: Job, statuses: dict[int, str]) -> None:
-        for seed, status in statuses.items():
-            results[job.protocol.name][f"{job.run.label}/seed-{seed}"] = status
+    def collect(job: Job, statuses: dict[str, str]) -> None:
+        results[job.protocol.name].update(statuses)
         bar.update(len(statuses))
 
     if todo and executor == "ray":

@@ -222,7 +222,7 @@ class Learner:
         self.epsilons = [c.epsilon for c in self.seed_configs]
         self.obs_dim, self.num_actions = self._check_spaces(observation_space, action_space)
         self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
-        self.num_heads = config.num_heads if algorithm.ensemble else 1
+        self.num_heads = self.config.num_heads if algorithm.ensemble else 1
         self.returns = algorithm.returns(self.config)
         if hasattr(self.returns, "sigma"):  # one sigma per seed
             sigmas = tuple(c.sigma for c in self.seed_configs)

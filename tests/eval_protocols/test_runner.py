@@ -126,10 +126,10 @@ def test_an_exception_in_a_run_is_recorded_and_the_sweep_goes_on(
 
     original = runner._make_agent
 
-    def broken(run, env, seeds):
-        if run.agent == "dqn":
+    def broken(job, env, seeds):
+        if job.members[0][0].agent == "dqn":
             raise RuntimeError("boom")
-        return original(run, env, seeds)
+        return original(job, env, seeds)
 
     monkeypatch.setattr(runner, "_make_agent", broken)
     statuses = run(write_protocol(), tmp_path)
@@ -264,11 +264,11 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path), "--out", str(out)]
     command += ["--jobs", "1", "--checkpoint-every", "1", "--no-progress"]
     process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
-    checkpoint = out / "long-chain" / "runs" / "ge" / ".checkpoint-seeds-0-1.pt"
+    (job,) = plan(spec.load(str(path)), out, checkpoint_every=1)
     seen, deadline = set(), time.monotonic() + 120
     while len(seen) < 2 and time.monotonic() < deadline and process.poll() is None:
         try:
-            seen.add(checkpoint.stat().st_mtime_ns)
+            seen.add(job.checkpoint_path.stat().st_mtime_ns)
         except FileNotFoundError:
             pass
         time.sleep(0.01)
@@ -289,3 +289,49 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     assert 0 < summary["resumed_at_env_step"] < 20 * 10 * 39  # from the checkpoint, not from 0
     left = [p.name for p in out.rglob(".*")]
     assert left == [], left  # no temporary file, no checkpoint of the finished runs
+
+
+GRID = """
+name: grid-chain
+env: {id: ChainMDP-v0, kwargs: {n: 5}}
+agents:
+  ge: {algorithm: ge, config: {hidden_sizes: [16], learning_starts: 20}}
+  dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}
+seeds: 2
+budget: {iterations: 2, episodes_per_iteration: 3, eval_episodes: 1}
+metrics: {window: 3}
+grid:
+  ge:
+    learning_rate: [1.0e-3, 3.0e-4]
+    sigma: [0.1, 0.01]
+    rho: [-4.0, -2.0]
+    entropy_scale: [null, 1.0e-3]
+  dqn: {epsilon: [0.1, 0.5], learning_rate: [1.0e-3, 3.0e-4]}
+"""
+
+
+def test_grid_points_sharing_lockstep_batches_write_the_bytes_of_each_run_alone(
+    write_protocol, tmp_path, monkeypatch
+):
+    import eval_protocols.runner as runner
+
+    protocol = spec.load(str(write_protocol(GRID)))
+    shared = plan(protocol, tmp_path / "shared")
+    assert [len(job.members) for job in shared] == [8, 8, 8, 8, 8]  # 32 ge + 8 dqn runs
+    assert len({run.label for job in shared[:4] for run, _ in job.members}) == 16
+    assert set(run_protocol(protocol, tmp_path / "shared", progress=False).values()) == {"done"}
+    monkeypatch.setattr(runner, "MAX_LOCKSTEP", 1)  # every run in a batch of its own
+    assert len(plan(protocol, tmp_path / "alone")) == 40
+    run_protocol(protocol, tmp_path / "alone", progress=False)
+    assert csv_bytes(tmp_path / "shared") == csv_bytes(tmp_path / "alone")
+    results = [n for n in csv_bytes(tmp_path / "alone") if n.rsplit("/", 1)[1].count(".") == 1]
+    assert len(results) == 40  # and a training log beside each
+
+
+def test_a_grid_over_a_shape_field_trains_each_point_in_batches_of_its_own(
+    write_protocol, tmp_path
+):
+    text = GRID.replace("entropy_scale: [null, 1.0e-3]", "batch_size: [16, 32]")
+    jobs = plan(spec.load(str(write_protocol(text))), tmp_path)
+    ge = [job for job in jobs if job.algorithm == "ge"]
+    assert len(ge) == 16 and all(len({r.label for r, _ in j.members}) == 1 for j in ge)

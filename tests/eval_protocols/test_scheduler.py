@@ -43,7 +43,8 @@ def make_job(env=None, iterations=2, algorithm="dqn", seeds=(0, 1, 2), name="p")
         "budget": {"iterations": iterations},
     }
     protocol = spec.parse(raw, "test")
-    return Job(protocol, protocol.runs()[0], tuple(seeds), Path("unused"))
+    run = protocol.runs()[0]
+    return Job(protocol, tuple((run, seed) for seed in seeds), Path("unused"))
 
 
 def test_a_longer_budget_costs_more():
@@ -64,9 +65,8 @@ def test_a_costlier_algorithm_costs_more_and_an_outside_agent_counts_like_dqn():
     costs = [expected_cost(make_job(algorithm=a)) for a in ("dqn", "bdqn", "noisynet", "ge")]
     assert costs == sorted(costs) and len(set(costs)) == 4
     dqn = make_job()
-    outside = Job(
-        dqn.protocol, Run("mine", "mine", "", "my_package:Agent", {}), dqn.seeds, dqn.out
-    )
+    mine = Run("mine", "mine", "", "my_package:Agent", {})
+    outside = Job(dqn.protocol, tuple((mine, seed) for _, seed in dqn.members), dqn.out)
     assert expected_cost(outside) == expected_cost(dqn)
 
 
@@ -95,10 +95,10 @@ def test_schedule_puts_the_longest_first_and_orders_ties_the_same_whatever_the_i
     assert ordered[0] is jobs[2] and ordered[1] is jobs[1]
     costs = [expected_cost(j) for j in ordered]
     assert costs == sorted(costs, reverse=True)
-    assert [(j.protocol.name, j.seeds) for j in ordered[2:]] == [
-        ("o", (0,)),
-        ("p", (0,)),
-        ("p", (1,)),
+    assert [(j.protocol.name, j.keys) for j in ordered[2:]] == [
+        ("o", ["a/seed-0"]),
+        ("p", ["a/seed-0"]),
+        ("p", ["a/seed-1"]),
     ]
     assert schedule(reversed(jobs)) == ordered
 
@@ -106,7 +106,7 @@ def test_schedule_puts_the_longest_first_and_orders_ties_the_same_whatever_the_i
 def test_figure_2_starts_with_the_100_state_chain_and_ends_with_the_visits_protocol(tmp_path):
     names = ("fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128")
     jobs = schedule(j for name in names for j in plan(spec.load(name), tmp_path))
-    first = [(j.protocol.name, j.run.label) for j in jobs[:2]]
+    first = [(j.protocol.name, j.members[0][0].label) for j in jobs[:2]]
     assert first == [("fig2c-chain-n100", "ge"), ("fig2c-chain-n100", "noisynet")]
     assert {j.protocol.name for j in jobs[-2:]} == {"fig2d-visits-n128"}
 
@@ -119,13 +119,13 @@ def test_run_protocols_executes_the_jobs_of_all_protocols_longest_first(
 
     def fake_execute(job, episodes_done=None):
         order.append(job)
-        return {seed: "done" for seed in job.seeds}
+        return {key: "done" for key in job.keys}
 
     monkeypatch.setattr(runner, "execute", fake_execute)
     results = run_protocols(protocols, tmp_path, jobs=1, progress=False)
     every_job = [j for p in protocols for j in plan(p, tmp_path)]
     assert order == schedule(every_job) and len(order) == 4
-    assert (order[0].protocol.name, order[0].run.label) == ("tiny-chain", "ge")
+    assert (order[0].protocol.name, order[0].members[0][0].label) == ("tiny-chain", "ge")
     assert list(results) == ["tiny-chain-b", "tiny-chain"]
     assert set(results["tiny-chain"]) == {f"{a}/seed-{s}" for a in ("ge", "dqn") for s in range(3)}
 
