@@ -128,17 +128,22 @@ def optimizer_step(
     if not state or not plain_fused_adam:
         optimizer.step()
         return
-    beta1, beta2 = group["betas"]
     state["step"].add_(1)
+    _fused_adam(group, state, group["lr"])
+
+
+def _fused_adam(group: dict, state: dict, lr: float, rows: list[int] | None = None) -> None:
+    """Fused Adam's kernel at step size ``lr`` on phi, or on its rows ``rows`` (views of each)."""
+    phi = group["params"][0]
+    tensors = (phi.data, phi.grad, state["exp_avg"], state["exp_avg_sq"])
+    lists = [[t] for t in tensors] if rows is None else [[t[r] for r in rows] for t in tensors]
+    beta1, beta2 = group["betas"]
     torch._fused_adam_(
-        [phi],
-        [phi.grad],
-        [state["exp_avg"]],
-        [state["exp_avg_sq"]],
+        *lists,
         [],
-        [state["step"]],
+        [state["step"]] * len(lists[0]),
         amsgrad=False,
-        lr=group["lr"],
+        lr=lr,
         beta1=beta1,
         beta2=beta2,
         weight_decay=group["weight_decay"],
@@ -169,26 +174,9 @@ def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rat
         state["step"] = torch.tensor(0.0, dtype=torch.float32)
         state["exp_avg"] = torch.zeros_like(phi, memory_format=torch.preserve_format)
         state["exp_avg_sq"] = torch.zeros_like(phi, memory_format=torch.preserve_format)
-    beta1, beta2 = group["betas"]
     state["step"].add_(1)
     for rate, rows in groups.items():
-        torch._fused_adam_(
-            [phi.data[r] for r in rows],
-            [phi.grad[r] for r in rows],
-            [state["exp_avg"][r] for r in rows],
-            [state["exp_avg_sq"][r] for r in rows],
-            [],
-            [state["step"]] * len(rows),
-            amsgrad=False,
-            lr=rate,
-            beta1=beta1,
-            beta2=beta2,
-            weight_decay=group["weight_decay"],
-            eps=group["eps"],
-            maximize=group["maximize"],
-            grad_scale=None,
-            found_inf=None,
-        )
+        _fused_adam(group, state, rate, rows)
 
 
 class Learner:

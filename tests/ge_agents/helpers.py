@@ -50,3 +50,23 @@ def run_steps(agent, env, steps, seed=0):
         actions.append(action)
         obs = env.reset()[0] if terminated or truncated else next_obs
     return np.array(actions)
+
+
+def run_lockstep(algorithm, seeds, steps, config=None, n=10):
+    """Train ``seeds`` in lockstep on their own ``task_env``; (actions (steps, S, ...), agent)."""
+    envs = [task_env(algorithm, n) for _ in seeds]
+    agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, config, seeds)
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)])
+    history = []
+    for _ in range(steps):
+        actions = agent.act(obs)
+        results = [env.step(a) for env, a in zip(envs, actions, strict=True)]
+        next_obs = np.stack([r[0] for r in results])
+        terminated, truncated = (np.array([r[i] for r in results]) for i in (2, 3))
+        agent.observe(obs, actions, [r[1] for r in results], next_obs, terminated, truncated)
+        agent.update()
+        for i in np.flatnonzero(terminated | truncated):
+            next_obs[i] = envs[i].reset()[0]
+        obs = next_obs
+        history.append(np.asarray(actions))
+    return np.array(history), agent

@@ -9,6 +9,7 @@ import ge_envs  # noqa: F401
 from ge_agents import make_agent
 from ge_agents.posteriors import Noise
 from ge_agents.returns import ge_loss
+from tests.ge_agents.helpers import run_lockstep
 
 ACTOR_CRITICS = ("ddpg", "ddpg-noisynet", "ddpg-ge")
 NOISES = ("independent", "factorized")
@@ -136,28 +137,10 @@ def test_ge_critic_loss_is_the_value_learners_ge_loss_on_the_same_tensors():
 
 @pytest.mark.parametrize("algorithm", ACTOR_CRITICS)
 def test_lockstep_seed_matches_the_seed_trained_alone(algorithm):
-    env_id, steps = "InvertedPendulum-v5", 150
+    steps = 150  # on InvertedPendulum-v5, the task_env of the ddpg family
     config = {"learning_starts": 20}
 
-    def train(seeds):
-        envs = [gym.make(env_id) for _ in seeds]
-        agent = make_agent(
-            algorithm, envs[0].observation_space, envs[0].action_space, config, seeds
-        )
-        obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)])
-        for _ in range(steps):
-            actions = agent.act(obs)
-            out = [e.step(a) for e, a in zip(envs, actions, strict=True)]
-            next_obs = np.stack([o[0] for o in out])
-            term, trunc = (np.array([o[i] for o in out]) for i in (2, 3))
-            agent.observe(obs, actions, [o[1] for o in out], next_obs, term, trunc)
-            agent.update()
-            for i in np.flatnonzero(term | trunc):
-                next_obs[i] = envs[i].reset()[0]
-            obs = next_obs
-        return agent
-
-    alone, batch = train([5]), train([2, 5])
+    (_, alone), (_, batch) = (run_lockstep(algorithm, s, steps, config) for s in ([5], [2, 5]))
     for name in ("online", "target", "actor", "actor_target"):
         assert torch.equal(getattr(alone, name).phi[0], getattr(batch, name).phi[1]), name
 

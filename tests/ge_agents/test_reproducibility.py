@@ -6,29 +6,9 @@ import torch
 
 import ge_envs  # noqa: F401
 from ge_agents import ALGORITHMS, make_agent
-from tests.ge_agents.helpers import chain_agent, run_steps, task_agent, task_env
+from tests.ge_agents.helpers import chain_agent, run_lockstep, run_steps, task_agent, task_env
 
 LOCKSTEP_STEPS = 2000
-
-
-def run_lockstep(algorithm, seeds, steps, n=10):
-    """Train seeds in lockstep on their own tasks; return actions of shape (steps, S, ...)."""
-    envs = [task_env(algorithm, n) for _ in seeds]
-    agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, seed=seeds)
-    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)])
-    history = []
-    for _ in range(steps):
-        actions = agent.act(obs)
-        results = [env.step(a) for env, a in zip(envs, actions, strict=True)]
-        next_obs = np.stack([r[0] for r in results])
-        terminated, truncated = (np.array([r[i] for r in results]) for i in (2, 3))
-        agent.observe(obs, actions, [r[1] for r in results], next_obs, terminated, truncated)
-        agent.update()
-        for i in np.flatnonzero(terminated | truncated):
-            next_obs[i] = envs[i].reset()[0]
-        obs = next_obs
-        history.append(actions)
-    return np.array(history), agent
 
 
 @pytest.mark.parametrize("algorithm", list(ALGORITHMS))
@@ -84,29 +64,9 @@ def test_seeds_with_their_own_data_fields_in_one_batch_train_as_each_alone(algor
     steps, seeds = 300, [3, 4]
     configs = [{k: v[i] for k, v in values.items()} | {"learning_starts": 50} for i in range(2)]
 
-    def train(seeds, configs):
-        envs = [task_env(algorithm) for _ in seeds]
-        agent = make_agent(
-            algorithm, envs[0].observation_space, envs[0].action_space, configs, seeds
-        )
-        obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)])
-        actions = []
-        for _ in range(steps):
-            action = agent.act(obs)
-            out = [e.step(a) for e, a in zip(envs, action, strict=True)]
-            next_obs = np.stack([o[0] for o in out])
-            term, trunc = (np.array([o[i] for o in out]) for i in (2, 3))
-            agent.observe(obs, action, [o[1] for o in out], next_obs, term, trunc)
-            agent.update()
-            for i in np.flatnonzero(term | trunc):
-                next_obs[i] = envs[i].reset()[0]
-            obs = next_obs
-            actions.append(np.asarray(action))
-        return np.stack(actions), agent
-
-    batch_actions, batch = train(seeds, configs)
+    batch_actions, batch = run_lockstep(algorithm, seeds, steps, configs)
     for i, seed in enumerate(seeds):
-        alone_actions, alone = train([seed], [configs[i]])
+        alone_actions, alone = run_lockstep(algorithm, [seed], steps, [configs[i]])
         np.testing.assert_array_equal(alone_actions[:, 0], batch_actions[:, i])
         assert torch.equal(alone.online.phi[0], batch.online.phi[i]), seed
 
