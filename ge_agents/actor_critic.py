@@ -134,13 +134,13 @@ class ActorCriticLearner(Learner):
         """The critic's one output is the value of the taken action."""
         return batch["obs"].new_zeros(batch["obs"].shape[:2] + (1, 1), dtype=torch.int64)
 
-    def _next_values(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
-        """Q_theta-_j(s'_j, pi-(s'_j)), theta-_j ~ q_phi- per element, shape (S, B, 1)."""
+    def _next_outputs(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
+        """Q_theta-_j(s'_j, pi-(s'_j)), theta-_j ~ q_phi- per element, shape (S, B, 1, 1)."""
         next_obs = batch["next_obs"]
         next_action = self.policy(self.actor_target, self.actor_target.cached_params(), next_obs)
         params = self.target.cached_params()
         inputs = torch.cat([next_obs, next_action], dim=-1)
-        return self.target.q(params, inputs, Noise.SAMPLE, None, noise.target)[..., 0]
+        return self.target.q(params, inputs, Noise.SAMPLE, None, noise.target)
 
     def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
         """-mean_j Q_theta(s_j, pi(s_j)) per seed (S,) under the critic's held theta.

@@ -8,7 +8,12 @@ noisynet   point                 Gaussian (independent or        argmax, theta ~
                                  factorized noise)
 ge         Gaussian N(Q, sigma)  Gaussian, sigma = softplus(rho)  argmax, theta ~ q each step
 bdqn       point                 ensemble of K heads             one head per episode
+c51        categorical, M atoms  Dirac                           epsilon-greedy on the mean
+ge-categ.  categorical, M atoms  Gaussian, as ge                 argmax of the mean, theta ~ q
 =========  ====================  ==============================  ==========================
+
+``ge-categorical`` is the paper's open question ("relax the Gaussian assumption on return
+distributions"): GE's q and eq. (7), with C51's categorical Z and its cross-entropy likelihood.
 
 The actor-critic instances (Section 4.4, ``ge_agents.actor_critic``) pair one of these critics
 with a deterministic actor pi(s): ``ddpg`` (Dirac critic, Gaussian action noise),
@@ -38,7 +43,7 @@ from ge_agents.actor_critic import ActorCriticLearner
 from ge_agents.config import LearnerConfig
 from ge_agents.learner import Learner
 from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear
-from ge_agents.returns import GaussianReturn, PointReturn
+from ge_agents.returns import CategoricalReturn, GaussianReturn, PointReturn
 
 NOISY_LAYERS = {"independent": GaussianLinear, "factorized": FactorizedLinear}
 
@@ -98,6 +103,19 @@ ALGORITHMS: dict[str, Algorithm] = {
         ensemble=True,
         paper="Osband et al. 2016, Deep Exploration via Bootstrapped DQN",
     ),
+    "c51": Algorithm(
+        "c51",
+        layer=lambda c: DiracLinear,
+        returns=lambda c: CategoricalReturn(c.num_atoms, c.v_min, c.v_max),
+        epsilon_greedy=True,
+        paper="Bellemare et al. 2017, A Distributional Perspective on Reinforcement Learning",
+    ),
+    "ge-categorical": Algorithm(
+        "ge-categorical",
+        layer=lambda c: GaussianLinear,
+        returns=lambda c: CategoricalReturn(c.num_atoms, c.v_min, c.v_max, regularized=True),
+        paper="Tang & Agrawal 2018, conclusion: GE with the Gaussian Z relaxed to a categorical",
+    ),
     "ddpg": Algorithm(
         "ddpg",
         layer=lambda c: DiracLinear,
@@ -134,8 +152,8 @@ def make_agent(
     """Build an agent of ``algorithm`` (one of ``ALGORITHMS``) for the given spaces.
 
     Args:
-        algorithm: ``dqn``, ``noisynet``, ``ge``, ``bdqn``, ``ddpg``, ``ddpg-noisynet`` or
-            ``ddpg-ge``.
+        algorithm: one of ``ALGORITHMS``: ``dqn``, ``noisynet``, ``ge``, ``bdqn``, ``c51``,
+            ``ge-categorical``, ``ddpg``, ``ddpg-noisynet``, ``ddpg-ge``.
         observation_space: a ``Box`` (flattened).
         action_space: a ``Discrete`` for the value learners, a bounded one-dimensional ``Box``
             for the ``ddpg`` family.

@@ -78,6 +78,13 @@ class LearnerConfig:
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5
     """Bootstrapped DQN: probability that a head trains on a transition (Osband et al. 2016)."""
+    num_atoms: int = 51
+    """``c51``, ``ge-categorical``: atoms of the categorical return (Bellemare et al. 2017)."""
+    v_min: float = -10.0
+    """Lowest atom of the categorical return's support (Bellemare et al. 2017's Atari value);
+    choose the support from the task's reward scale and horizon (the protocols do)."""
+    v_max: float = 10.0
+    """Highest atom of the categorical return's support (Bellemare et al. 2017's Atari value)."""
     actor_learning_rate: float = 1e-3
     """DDPG: Adam step size of the actor; ``learning_rate`` is the critic's (TD3's DDPG baseline,
     Fujimoto et al. 2018, 1e-3 for both; Lillicrap et al. 2016 used 1e-4 for the actor, which
@@ -160,6 +167,7 @@ _RANGES = {
     "scale_learning_rate": (lambda v: v is None or v > 0, "None or > 0"),
     "num_heads": (lambda v: v >= 1, ">= 1"),
     "mask_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "num_atoms": (lambda v: v >= 2, ">= 2"),
     "actor_learning_rate": (lambda v: v > 0, "> 0"),
     "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
     "action_noise": (lambda v: v >= 0, ">= 0"),
@@ -182,3 +190,7 @@ def check_fields(config: LearnerConfig) -> None:
             )
         if isinstance(value, int | float) and not math.isfinite(value):
             raise ValueError(f"config field {f.name!r} must be finite, got {value!r}")
+    if config.v_min >= config.v_max:
+        raise ValueError(
+            f"config field 'v_min' must be below 'v_max', got {config.v_min!r} >= {config.v_max!r}"
+        )

@@ -218,7 +218,7 @@ class Learner:
         self.online = QNetwork(
             algorithm.layer(self.config),
             self.obs_dim + (self.action_dim or 0),
-            self.num_actions,
+            self.num_actions * self.returns.outputs_per_action,
             self.config.hidden_sizes,
             self.generators,
             [c.rho for c in self.seed_configs],
@@ -256,7 +256,8 @@ class Learner:
         """
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
         params = self.online.cached_params()
-        q = self.online.q(params, obs, self._acting_noise(explore), self.generators)[:, 0]
+        out = self.online.q(params, obs, self._acting_noise(explore), self.generators)[:, 0]
+        q = self.returns.values(out)  # (S, K, A): the outputs, or a categorical's means
         if self.num_heads == 1:
             q = q[:, 0]
         elif explore:
@@ -354,27 +355,37 @@ class Learner:
     def _td_target(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
         """x_j = r_j + gamma (1 - terminated_j) (Q_theta-_j(s'_j, a') + noise), shape (S, B, K).
 
-        theta-_j ~ q_phi- for each element, a' greedy w.r.t. Q_theta-_j(s'_j, .).
+        theta-_j ~ q_phi- for each element, a' greedy w.r.t. Q_theta-_j(s'_j, .); a categorical
+        return's target is the projected distribution, (S, B, K, M).
         """
-        next_q = self._next_values(batch, noise)
-        if noise.returns is not None:
-            next_q.addcmul_(noise.returns, self.returns.sigmas)
-        bootstrap = self.config.gamma * (1.0 - batch["terminated"])[..., None]
-        return torch.addcmul(batch["reward"][..., None], bootstrap, next_q)
+        next_out = self._next_outputs(batch, noise)
+        reward, terminated = batch["reward"], batch["terminated"]
+        return self.returns.td_target(
+            reward, terminated, self.config.gamma, next_out, noise.returns
+        )
 
-    def _next_values(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
-        """Q_theta-_j(s'_j, a') with a' greedy w.r.t. it, shape (S, B, K)."""
+    def _next_outputs(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
+        """The target network's outputs at s'_j under theta-_j ~ q_phi-, shape (S, B, K, A M)."""
         params = self.target.cached_params()
-        next_q = self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
-        return next_q.amax(dim=-1)
+        return self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
 
     def _inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """What the network reads for a minibatch: the observations."""
         return batch["obs"]
 
     def _action_index(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """The taken actions as a gather index into action values (S, B, K, 1)."""
-        return batch["action"][:, :, None, None].expand(-1, -1, self.num_heads, 1)
+        """The taken actions' outputs as a gather index into all outputs, (S, B, K, M).
+
+        M = ``outputs_per_action``: 1 for a value, the logits of a categorical return.
+        """
+        per_action = self.returns.outputs_per_action
+        index = batch["action"][:, :, None, None] * per_action + torch.arange(per_action)
+        return index.expand(-1, -1, self.num_heads, per_action)
+
+    def _taken(self, q_all: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        """The taken actions' outputs: (S, B, K) values, or (S, B, K, M) logits."""
+        q = q_all.gather(-1, index)
+        return q.squeeze(-1) if self.returns.outputs_per_action == 1 else q
 
     def loss(self, batch: dict[str, torch.Tensor], noise: StepNoise | None = None) -> torch.Tensor:
         """The algorithm's loss per seed, shape (S,), on a minibatch of shape (S, B, ...).
@@ -387,7 +398,7 @@ class Learner:
             noise = self._step_noise(batch["obs"].shape[1])
         params = self.online.params()
         q_all = self.online.q(params, self._inputs(batch), Noise.SAMPLE, None, noise.online)
-        q = q_all.gather(-1, self._action_index(batch)).squeeze(-1)  # (S, B, K)
+        q = self._taken(q_all, self._action_index(batch))
         target = self._td_target(batch, noise)
         neg_kl = self.online.neg_kl(params)
         return self.returns.loss(q, target, batch["mask"], neg_kl, self._entropy_scale())
@@ -403,13 +414,14 @@ class Learner:
         """
         q_all, tape = self.online.sample_forward(self._inputs(batch), noise.online)
         index = self._action_index(batch)
-        q = q_all.gather(-1, index).squeeze(-1)
+        q = self._taken(q_all, index)
         target, mask, scale = self._td_target(batch, noise), batch["mask"], self._entropy_scale()
         neg_kl = (
             self.online.neg_kl(self.online.cached_params()) if self.returns.regularized else None
         )
         loss, dq, d_neg_kl = self.returns.loss_and_gradient(q, target, mask, neg_kl, scale)
-        dq_all = torch.zeros_like(q_all).scatter_(-1, index, dq.unsqueeze(-1))
+        dq = dq.unsqueeze(-1) if self.returns.outputs_per_action == 1 else dq
+        dq_all = torch.zeros_like(q_all).scatter_(-1, index, dq)
         phi = self.online.phi
         if self._gradient is None or self._gradient[0].dtype != phi.dtype:
             gradient = torch.zeros_like(phi)

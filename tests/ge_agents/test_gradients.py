@@ -100,6 +100,8 @@ CONFIGS = {
     "ge-flat-prior": ("ge", {"prior_scale": None}),
     "ge-gaussian-prior": ("ge", {"prior_scale": 1.0}),
     "ge-no-target-noise": ("ge", {"prior_scale": None, "target_noise": False}),
+    "c51": ("c51", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
+    "ge-categorical": ("ge-categorical", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
 }
 
 
