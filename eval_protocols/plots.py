@@ -26,6 +26,8 @@ ALGORITHM_COLOURS = {
     "noisynet": 1,
     "dqn": 2,
     "bdqn": 3,
+    "ge-categorical": 4,
+    "c51": 5,
     "ddpg-ge": 0,
     "ddpg-noisynet": 1,
     "ddpg": 2,

@@ -19,6 +19,7 @@ from eval_protocols.metrics import (
     episodes_to_solve,
     final_scores,
     mean_with_ci,
+    probability_of_improvement,
 )
 from eval_protocols.results import load_results
 
@@ -88,6 +89,29 @@ def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
     return lines
 
 
+def _improvement_lines(train: pd.DataFrame, protocol) -> list[str]:
+    """P(X > Y) with a 95% CI for each agent X whose label is Y's plus ``-categorical``.
+
+    The categorical question of the paper's conclusion: does relaxing GE's Gaussian return to a
+    categorical one help? (``ge-categorical`` over ``ge``, on the final windowed metric.)
+    """
+    matrices = score_matrices([train], protocol.metrics.window)
+    lines = []
+    for label in sorted(matrices):
+        base = label.removesuffix("-categorical")
+        if base == label or base not in matrices:
+            continue
+        x, y = matrices[label], matrices[base]
+        if len(x) != len(y):
+            continue  # rliable pairs runs; unequal counts (failed runs) have no pairing
+        point, low, high = probability_of_improvement(x, y)
+        lines.append(
+            f"P({label} > {base}) on the final windowed metric: {point:.3f} "
+            f"[{low:.3f}, {high:.3f}] (95% CI, {len(x)} runs each)"
+        )
+    return ["", *lines] if lines else []
+
+
 def _tuning_lines(folder: Path, protocol) -> list[str]:
     """What tuning chose for each tuned agent, and on which seeds, if the protocol tunes."""
     path = Path(folder) / "tuning" / "selection.json"
@@ -151,6 +175,7 @@ def report(folder: Path, protocol) -> str:
             "",
             *(_table(plain, protocol, {}) if covered else ["(none)"]),
         ]
+    lines += _improvement_lines(train, protocol)
     if failed:
         lines += [
             "",

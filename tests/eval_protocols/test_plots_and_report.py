@@ -188,3 +188,20 @@ def test_figure_5_quick_draws_both_sensitivity_panels_from_the_grid(tmp_path):
             assert list(drawn.get_xdata()) == sorted(labels)
             assert list(drawn.get_ydata()) == pytest.approx(expected)
         ax.figure.clf()
+
+
+@pytest.mark.parametrize("name", ["categorical-chain-n10", "categorical-sparse-cartpole"])
+def test_the_categorical_protocols_quick_scales_run_plot_and_report_the_improvement(
+    name, tmp_path, capsys
+):
+    argv = ["run", name, "--scale", "quick", "--out", str(tmp_path), "--no-progress"]
+    assert main([*argv, "--jobs", "2"]) == 0
+    folder = tmp_path / name
+    assert main(["plot", str(folder)]) == 0
+    assert (folder / "curves.png").stat().st_size > 1000
+    capsys.readouterr()
+    assert main(["report", str(folder)]) == 0
+    text = capsys.readouterr().out
+    for agent in ("c51", "ge", "ge-categorical", "noisynet"):
+        assert f"| {agent} |" in text
+    assert "P(ge-categorical > ge) on the final windowed metric: " in text

@@ -22,6 +22,12 @@ def test_every_shipped_protocol_validates_at_every_scale(name):
 
 def test_the_paper_figures_are_all_shipped():
     assert spec.builtin_names() == [
+        "categorical-chain-n10",
+        "categorical-chain-n100",
+        "categorical-chain-n50",
+        "categorical-sparse-acrobot",
+        "categorical-sparse-cartpole",
+        "categorical-sparse-mountaincar",
         "fig2a-chain-n10",
         "fig2b-chain-n50",
         "fig2c-chain-n100",
