@@ -38,8 +38,10 @@ ALGORITHMS = {
     "noisynet-factorized": ("noisynet", {"noise": "factorized"}),
     "ge": ("ge", {}),
     "bdqn": ("bdqn", {}),
+    "c51": ("c51", {}),
+    "ge-categorical": ("ge-categorical", {}),
 }
-DEFAULT_ALGORITHMS = ["dqn", "noisynet", "ge", "bdqn"]
+DEFAULT_ALGORITHMS = ["dqn", "noisynet", "ge", "bdqn", "c51", "ge-categorical"]
 
 
 def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:

@@ -28,17 +28,17 @@ from eval_protocols.cli import main as ge_eval
 FIGURE2 = ("fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128")
 
 
-def job_times(out: Path, names: tuple[str, ...]) -> dict[tuple[str, str, int], float]:
-    """{(protocol, run label, first seed of the lockstep batch): the batch's wall_s}.
+def job_times(out: Path, names: tuple[str, ...]) -> dict[tuple[str, tuple[str, ...]], float]:
+    """{(protocol, the lockstep batch's "<label>/seed-<s>" members): the batch's wall_s}.
 
-    Batch-mates write the same ``wall_s``, so each batch (one job) counts once.
+    Batch-mates (one job, perhaps of several grid points) write the same ``wall_s`` and
+    ``lockstep_batch``, so each batch counts once.
     """
     times = {}
     for name in names:
         for path in sorted((out / name / "runs").glob("*/seed-*.json")):
             summary = json.loads(path.read_text())
-            key = (name, path.parent.name, summary["lockstep_batch"][0])
-            times[key] = summary["wall_s"]
+            times[(name, tuple(summary["lockstep_batch"]))] = summary["wall_s"]
     return times
 
 
