@@ -379,7 +379,9 @@ class Learner:
         M = ``outputs_per_action``: 1 for a value, the logits of a categorical return.
         """
         per_action = self.returns.outputs_per_action
-        index = batch["action"][:, :, None, None] * per_action + torch.arange(per_action)
+        index = batch["action"][:, :, None, None]
+        if per_action > 1:
+            index = index * per_action + torch.arange(per_action)
         return index.expand(-1, -1, self.num_heads, per_action)
 
     def _taken(self, q_all: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -415,10 +417,10 @@ class Learner:
         q_all, tape = self.online.sample_forward(self._inputs(batch), noise.online)
         index = self._action_index(batch)
         q = self._taken(q_all, index)
-        target, mask, scale = self._td_target(batch, noise), batch["mask"], self._entropy_scale()
-        neg_kl = (
-            self.online.neg_kl(self.online.cached_params()) if self.returns.regularized else None
-        )
+        target, mask = self._td_target(batch, noise), batch["mask"]
+        neg_kl = scale = None
+        if self.returns.regularized:
+            neg_kl, scale = self.online.neg_kl(self.online.cached_params()), self._entropy_scale()
         loss, dq, d_neg_kl = self.returns.loss_and_gradient(q, target, mask, neg_kl, scale)
         dq = dq.unsqueeze(-1) if self.returns.outputs_per_action == 1 else dq
         dq_all = torch.zeros_like(q_all).scatter_(-1, index, dq)

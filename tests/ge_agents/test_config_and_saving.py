@@ -49,7 +49,7 @@ def test_ill_typed_or_out_of_range_field_is_an_error_naming_it(field, value, mes
 def test_make_agent_rejects_unknown_algorithm_and_continuous_actions():
     _, env = chain_agent("dqn")
     with pytest.raises(
-        ValueError, match=r"algorithm must be one of \['bdqn', 'ddpg', 'ddpg-ge', 'ddpg-noisynet'"
+        ValueError, match=r"algorithm must be one of \['bdqn', 'c51', 'ddpg', 'ddpg-ge'"
     ):
         make_agent("c52", env.observation_space, env.action_space)
     import gymnasium as gym
