@@ -74,6 +74,11 @@ def build_parser() -> Parser:
         help="fill the wall_s column (files then differ between runs)",
     )
     run.add_argument(
+        "--force",
+        action="store_true",
+        help="rerun every run, finished or not (deletes the protocols' earlier results)",
+    )
+    run.add_argument(
         "--checkpoint-every",
         type=int,
         default=0,
@@ -97,6 +102,29 @@ def _protocol_of(folder: Path) -> spec.Protocol:
     return spec.load(str(path))
 
 
+def _check_out_folder(out: Path, protocols) -> None:
+    """``--out`` and each ``--out/<protocol>`` must be folders (or not exist yet)."""
+    for path in (out, *(out / p.name for p in protocols)):
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"--out: {path} is a file, not a folder")
+
+
+def _finished_runs(folder: Path) -> list[Path]:
+    """The result CSVs of a protocol's folder (its tuning runs included)."""
+    return [
+        p for p in folder.glob("**/runs/*/seed-*.csv") if p.stem.removeprefix("seed-").isdigit()
+    ]
+
+
+def _remove_results(folder: Path) -> None:
+    """Remove a protocol's earlier results (``--force``): its runs, tuning runs and files."""
+    import shutil
+
+    for name in ("runs", "tuning"):
+        shutil.rmtree(folder / name, ignore_errors=True)
+    (folder / "protocol.yaml").unlink(missing_ok=True)
+
+
 def _run(args: argparse.Namespace) -> int:
     """``ge-eval run``: every protocol is loaded and checked before any run starts."""
     if args.jobs < 1:
@@ -104,6 +132,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.checkpoint_every < 0:
         raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     protocols = [spec.load(name, args.scale) for name in args.protocols]
+    _check_out_folder(args.out, protocols)
+    if args.force:
+        for protocol in protocols:
+            _remove_results(args.out / protocol.name)
+    skipped = {p.name: len(_finished_runs(args.out / p.name)) for p in protocols}
     results = run_protocols(
         protocols,
         args.out,
@@ -120,7 +153,15 @@ def _run(args: argparse.Namespace) -> int:
         done = len(statuses) - len(failures)
         tuning = sum(run.startswith("tuning/") for run in statuses)
         of_them = f" ({tuning} of them tuning runs)" if tuning else ""
-        print(f"{done} runs done{of_them}, {len(failures)} failed, results in {args.out / name}")
+        skip = (
+            f", {skipped[name]} skipped (finished earlier; --force reruns them)"
+            if skipped[name]
+            else ""
+        )
+        print(
+            f"{done} runs done{of_them}{skip}, {len(failures)} failed, "
+            f"results in {args.out / name}"
+        )
         for run, status in sorted(failures.items()):
             print(f"failed: {run}: {status}")
         failed |= bool(failures)

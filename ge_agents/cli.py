@@ -80,6 +80,9 @@ def build_parser() -> Parser:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config fields")
     parser.add_argument("--out", type=Path, default=None, help="results folder")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--force", action="store_true", help="overwrite the results of an earlier run in --out"
+    )
     return parser
 
 
@@ -128,6 +131,10 @@ def train(args: argparse.Namespace) -> None:
             f"allowed: {', '.join(allowed)}"
         )
     out = args.out or Path("results") / "ge-train" / f"{args.algorithm}-{args.env_id}"
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} is a file, not a folder")
+    if not args.force and any(out.glob("seed-*.csv")):
+        raise UsageError(f"--out: {out} holds an earlier run's results; --force overwrites them")
     try:
         agent = make_agent(
             args.algorithm,

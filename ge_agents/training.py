@@ -285,11 +285,22 @@ def result_row(
     }
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: Path, write: Callable[[Any], None], mode: str = "w") -> None:
-    """Write a file through ``write(handle)`` to a temp file, then rename it into place."""
+    """Write a file through ``write(handle)`` to a temp file, then rename it into place.
+
+    The file gets the mode ``open`` would give it (0666 less the umask), not the temp file's
+    0600, so collaborators on a shared disk can read results.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.chmod(temp, 0o666 & ~_umask())
     try:
         with os.fdopen(handle, mode, newline="" if "b" not in mode else None) as f:
             write(f)
