@@ -23,7 +23,7 @@ from pathlib import Path
 from eval_protocols import spec
 from eval_protocols.plots import plot_folder
 from eval_protocols.report import report
-from eval_protocols.runner import run_protocols
+from eval_protocols.runner import Interrupted, run_protocols
 
 
 class UsageError(Exception):
@@ -185,6 +185,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         print(report(args.folder, protocol), end="")
         return 0
+    except Interrupted as interrupted:
+        print(f"ge-eval: {interrupted}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # before any run started
+        print("ge-eval: interrupted", file=sys.stderr)
+        return 130
     except (UsageError, spec.ProtocolError, ValueError, FileNotFoundError) as error:
         print(
             f"ge-eval: error: {error}" if not str(error).startswith("ge-eval") else f"{error}",

@@ -34,6 +34,7 @@ import json
 import math
 import multiprocessing
 import platform
+import signal
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -565,9 +566,22 @@ def clean_stale_files(protocol: Protocol, out: Path) -> None:
             path.unlink(missing_ok=True)
 
 
-def _worker_init() -> None:
+class Interrupted(Exception):
+    """Ctrl-C stopped the sweep; ``finished`` runs were written whole, the rest not at all."""
+
+    def __init__(self, finished: int):
+        super().__init__(f"interrupted: {finished} runs finished, rerun to resume")
+        self.finished = finished
+
+
+def _one_thread() -> None:
     torch.set_num_threads(1)  # measured faster for these tiny networks
     torch.set_flush_denormal(True)
+
+
+def _worker_init() -> None:
+    _one_thread()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops its workers itself
 
 
 def write_protocol(protocol: Protocol, out: Path) -> Path:
@@ -693,16 +707,21 @@ def _run_jobs(
         results[job.protocol.name].update(statuses)
         bar.update(len(statuses))
 
-    if todo and executor == "ray":
-        _run_ray(todo, collect, address)
-    elif todo and jobs <= 1:
-        _worker_init()
-        for job in todo:
-            collect(job, execute(job, _BarQueue(episodes)))
-    elif todo:
-        _run_pool(todo, collect, jobs, episodes)
-    bar.close()
-    episodes.close()
+    try:
+        if todo and executor == "ray":
+            _run_ray(todo, collect, address)
+        elif todo and jobs <= 1:
+            _one_thread()
+            for job in todo:
+                collect(job, execute(job, _BarQueue(episodes)))
+        elif todo:
+            _run_pool(todo, collect, jobs, episodes)
+    except KeyboardInterrupt:
+        done = sum(status == "done" for r in results.values() for status in r.values())
+        raise Interrupted(done) from None
+    finally:
+        bar.close()
+        episodes.close()
     return results
 
 
@@ -727,17 +746,28 @@ def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm)
         queue = manager.Queue()  # workers report finished episodes for the progress bar
         # the pool starts jobs in submission order: the longest first, as ``schedule`` put them
         futures = {pool.submit(execute, job, queue): job for job in todo}
-        while futures:
-            done, _ = concurrent.futures.wait(futures, timeout=0.2, return_when="FIRST_COMPLETED")
-            while not queue.empty():
-                episodes.update(queue.get())
-            for future in done:
-                job = futures.pop(future)
-                try:
-                    statuses = future.result()
-                except Exception as error:  # noqa: BLE001 - a worker died (killed, out of memory)
-                    statuses = record_failure(job, f"worker failed: {error!r}\n")
-                collect(job, statuses)
+        try:
+            _collect_pool(futures, queue, collect, episodes)
+        except KeyboardInterrupt:  # stop now: unfinished runs have written nothing yet
+            for process in list(pool._processes.values()):  # no public way to stop a busy pool
+                process.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _collect_pool(futures: dict, queue, collect: Callable, episodes: tqdm) -> None:
+    """Collect the pool's jobs as they finish, advancing the episode bar from the queue."""
+    while futures:
+        done, _ = concurrent.futures.wait(futures, timeout=0.2, return_when="FIRST_COMPLETED")
+        while not queue.empty():
+            episodes.update(queue.get())
+        for future in done:
+            job = futures.pop(future)
+            try:
+                statuses = future.result()
+            except Exception as error:  # noqa: BLE001 - a worker died (killed, out of memory)
+                statuses = record_failure(job, f"worker failed: {error!r}\n")
+            collect(job, statuses)
 
 
 def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:

@@ -3,6 +3,8 @@
 import os
 import stat
 
+import pytest
+
 from eval_protocols.cli import main as ge_eval
 from ge_agents.cli import main as ge_train
 
@@ -58,3 +60,76 @@ def test_result_files_get_the_mode_the_umask_allows(write_protocol, tmp_path):
         os.umask(old)
     files = [p for p in tmp_path.rglob("*") if p.is_file()]
     assert files and {stat.S_IMODE(p.stat().st_mode) for p in files} == {0o644}
+
+
+TWO_JOBS = """
+name: two-jobs
+env: {id: ChainMDP-v0, kwargs: {n: 30}}
+agents:
+  ge: {algorithm: ge, config: {hidden_sizes: [32], learning_starts: 50}}
+  dqn: {algorithm: dqn, config: {hidden_sizes: [32], learning_starts: 50}}
+seeds: 2
+budget: {iterations: 20, episodes_per_iteration: 10}
+"""
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        found.add(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_sweep_within_5_s_with_one_line_and_a_rerun_finishes_it(
+    write_protocol, tmp_path
+):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from eval_protocols import spec
+    from eval_protocols.runner import run_protocol
+
+    path, out = write_protocol(TWO_JOBS), tmp_path / "out"
+    command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path), "--out", str(out)]
+    process = subprocess.Popen(
+        [*command, "--jobs", "2", "--no-progress"], stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 60
+    while len(_children(process.pid)) < 3 and time.monotonic() < deadline:  # 2 workers, 1 manager
+        time.sleep(0.1)
+    time.sleep(2.0)  # the workers are training
+    workers = _children(process.pid)
+    process.send_signal(signal.SIGINT)
+    start = time.monotonic()
+    _, err = process.communicate(timeout=30)
+    assert time.monotonic() - start < 5
+    assert process.returncode == 130
+    assert err.splitlines() == ["ge-eval: interrupted: 0 runs finished, rerun to resume"], err
+    time.sleep(0.5)
+    assert not [pid for pid in workers if _alive(pid)]
+    assert subprocess.run([*command, "--jobs", "2", "--no-progress"]).returncode == 0
+    run_protocol(spec.load(str(path)), tmp_path / "whole", progress=False)
+    files = sorted(p.relative_to(out) for p in out.rglob("seed-*.csv"))
+    assert files == sorted(
+        p.relative_to(tmp_path / "whole") for p in (tmp_path / "whole").rglob("seed-*.csv")
+    )
+    for name in files:
+        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+    assert not [p for p in out.rglob(".*")]
