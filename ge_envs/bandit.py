@@ -62,8 +62,17 @@ class GaussianBanditEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(
-        self, k: int | None = None, means: Sequence[float] | None = None, sigma: float = 1.0
+        self,
+        k: int | None = None,
+        means: Sequence[float] | None = None,
+        sigma: float = 1.0,
+        render_mode: str | None = None,
     ):
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode must be None (the bandit draws nothing), got {render_mode!r}"
+            )
+        self.render_mode = None
         if k is None:
             k = DEFAULT_ARMS if means is None else len(means)
         self.k = check_int("k", k, minimum=1)
@@ -71,6 +80,8 @@ class GaussianBanditEnv(gym.Env):
             raise ValueError(f"sigma must be a number > 0, got {sigma!r}")
         if means is not None and len(means) != k:
             raise ValueError(f"means must have length k={k}, got length {len(means)}")
+        if means is not None and not np.isfinite(np.asarray(means, dtype=np.float64)).all():
+            raise ValueError(f"means must be finite numbers, got {list(means)!r}")
         self.sigma = float(sigma)
         self.fixed_means = None if means is None else np.asarray(means, dtype=np.float64)
         self.means = self.fixed_means

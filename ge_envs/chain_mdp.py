@@ -191,14 +191,27 @@ class ChainMDPEnv(gym.Env):
         return None
 
 
+def make_chain_env(**kwargs) -> gym.Env:
+    """``ChainMDP-v0``'s entry point: the chain inside a ``TimeLimit`` of its own n + 9 steps.
+
+    The chain ends its episodes itself; the wrapper only makes that limit visible to Gymnasium
+    (``env.spec.max_episode_steps``), which ``TimeAwareObservation`` and ``make_vec``'s wrappers
+    read, since a registration cannot state a limit that depends on ``n``.
+    """
+    env = ChainMDPEnv(**kwargs)
+    return gym.wrappers.TimeLimit(env, env.max_steps)
+
+
 class ChainMDPVectorEnv(VectorEnv):
     """``num_envs`` chains stepped together as numpy array operations (no loop over envs).
 
-    Same dynamics, observations, rewards and ``info["state"]`` as :class:`ChainMDPEnv`; results
-    per env equal those of ``num_envs`` single envs. Autoreset mode is ``SAME_STEP``: the step that
-    ends an episode returns the first observation of the next one, and the last observation of
-    the finished episode in ``info["final_obs"]`` (with the boolean mask ``info["_final_obs"]``).
-    Since every episode lasts exactly n + 9 steps, all chains end their episodes together.
+    Same dynamics, observations, rewards and ``info["state"]`` as :class:`ChainMDPEnv`, and the
+    vector conventions of Gymnasium's ``SyncVectorEnv`` over it, so one may be swapped for the
+    other: every info key ``k`` comes with its boolean mask ``_k``; autoreset mode is
+    ``SAME_STEP``: the step that ends an episode returns the first observation of the next one,
+    the finished episode's last observation in ``info["final_obs"]`` (an object array, None where
+    no episode ended, mask ``_final_obs``) and its info in ``info["final_info"]``;
+    ``reset(options={"reset_mask": mask})`` resets the chains where ``mask`` is True only.
 
     Example:
         >>> import gymnasium as gym
@@ -233,28 +246,48 @@ class ChainMDPVectorEnv(VectorEnv):
         self.observation_space = spaces.Box(0.0, 1.0, (self.num_envs, self.n), np.float32)
         self.action_space = spaces.MultiDiscrete(np.full(self.num_envs, 2))
         self.state = np.full(self.num_envs, START_STATE, dtype=np.int64)
-        self.steps = 0
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        """Put every chain in s2; the chain has no randomness, ``seed`` only seeds ``np_random``.
+        """Put the chains in s2 (all, or those of ``options["reset_mask"]``).
 
-        ``seed`` may be an int or, as for Gymnasium's vector envs, a list of ``num_envs`` ints.
+        The chain has no randomness: ``seed`` (an int, or a list of ``num_envs`` ints as for
+        Gymnasium's vector envs) only seeds ``np_random``.
         """
         if isinstance(seed, list | tuple):
             if len(seed) != self.num_envs:
                 raise ValueError(f"seed must be an int or a list of {self.num_envs} ints")
             seed = seed[0]
+        mask = self._reset_mask(options)
         super().reset(seed=seed)
-        self.state[:] = START_STATE
-        self.steps = 0
-        return self._observation[self.state], {"state": self.state.copy()}
+        self.state[mask], self.steps[mask] = START_STATE, 0
+        return self._observation[self.state], self._info(self.state, mask)
+
+    def _reset_mask(self, options: dict | None) -> np.ndarray:
+        """``options["reset_mask"]``, checked as ``SyncVectorEnv`` checks it (all True if none)."""
+        if not options or "reset_mask" not in options:
+            return np.ones(self.num_envs, dtype=bool)
+        mask = options["reset_mask"]
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_:
+            raise TypeError(f"options['reset_mask'] must be a numpy bool array, got {mask!r}")
+        if mask.shape != (self.num_envs,) or not mask.any():
+            raise ValueError(
+                f"options['reset_mask'] must have shape ({self.num_envs},) and a True value, "
+                f"got {mask!r}"
+            )
+        return mask
+
+    @staticmethod
+    def _info(state: np.ndarray, mask: np.ndarray) -> dict:
+        """``{"state": ..., "_state": mask}``, 0 where the mask is False, as Gymnasium's."""
+        return {"state": np.where(mask, state, 0), "_state": mask.copy()}
 
     def step(self, actions):
-        """Step every chain with its action (array of shape (num_envs,) of 0s and 1s)."""
+        """Step every chain with its action: an integer array of shape (num_envs,), 0s and 1s."""
         actions = np.asarray(actions)
         if (
             actions.shape != (self.num_envs,)
-            or actions.dtype.kind not in "iub"
+            or actions.dtype.kind not in "iu"
             or actions.min() < 0
             or actions.max() > 1
         ):
@@ -267,15 +300,18 @@ class ChainMDPVectorEnv(VectorEnv):
         self.steps += 1
         obs = self._observation[self.state]
         terminated = np.zeros(self.num_envs, dtype=bool)
-        info = {"state": self.state.copy()}
-        if self.steps < self.max_steps:
-            return obs, reward, terminated, terminated.copy(), info
-        truncated = np.ones(self.num_envs, dtype=bool)
-        info.update(final_obs=obs, _final_obs=truncated.copy())
-        info.update(final_info={"state": self.state.copy()}, _final_info=truncated.copy())
-        obs, reset_info = self.reset()
-        info["state"] = reset_info["state"]
-        return obs, reward, terminated, truncated, info
+        truncated = self.steps >= self.max_steps
+        everyone = np.ones(self.num_envs, dtype=bool)
+        if not truncated.any():
+            return obs, reward, terminated, truncated, self._info(self.state, everyone)
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in np.flatnonzero(truncated):
+            final_obs[i] = obs[i].copy()
+        info = {"final_obs": final_obs, "_final_obs": truncated.copy()}
+        info.update(final_info=self._info(self.state, truncated), _final_info=truncated.copy())
+        self.state[truncated], self.steps[truncated] = START_STATE, 0
+        info.update(self._info(self.state, everyone))
+        return self._observation[self.state], reward, terminated, truncated, info
 
     def render(self):
         """Return one line per chain (``ansi``) or the chains stacked as an RGB image."""

@@ -12,7 +12,7 @@ def register_chain() -> None:
     """Register ``ChainMDP-v0`` and its native vector env (the env sets its own time limit)."""
     gym.register(
         id="ChainMDP-v0",
-        entry_point="ge_envs.chain_mdp:ChainMDPEnv",
+        entry_point="ge_envs.chain_mdp:make_chain_env",
         vector_entry_point="ge_envs.chain_mdp:ChainMDPVectorEnv",
         reward_threshold=10.0,
     )

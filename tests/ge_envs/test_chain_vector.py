@@ -64,3 +64,89 @@ def test_vector_env_renders_one_line_per_chain():
     envs.reset(seed=0)
     envs.step(np.array([1, 0]))
     assert envs.render() == "s1 [o o A] s3\ns1 [A o o] s3"
+
+
+def _sync(k, n, encoding):
+    return gym.vector.SyncVectorEnv(
+        [lambda: gym.make("ChainMDP-v0", n=n, obs_encoding=encoding) for _ in range(k)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+
+
+def _same(a, b):
+    from gymnasium.utils.env_checker import data_equivalence
+
+    return data_equivalence(a, b, exact=True)
+
+
+@pytest.mark.parametrize(
+    "n, k, encoding", [(3, 1, "thermometer"), (5, 3, "onehot"), (12, 4, "thermometer")]
+)
+def test_the_native_vector_env_gives_sync_vector_envs_outputs_and_infos_exactly(n, k, encoding):
+    native, sync = (
+        gym.make_vec("ChainMDP-v0", num_envs=k, n=n, obs_encoding=encoding),
+        _sync(k, n, encoding),
+    )
+    assert _same(native.reset(seed=0), sync.reset(seed=0))
+    rng = np.random.default_rng(1)
+    for t in range(3 * (n + 9) + 2):
+        actions = rng.integers(0, 2, size=k)
+        assert _same(native.step(actions), sync.step(actions)), t
+        if t % 7 == 3:  # reset a part of the chains mid-episode
+            mask = rng.random(k) < 0.5
+            mask[rng.integers(k)] = True
+            assert _same(
+                native.reset(options={"reset_mask": mask.copy()}),
+                sync.reset(options={"reset_mask": mask.copy()}),
+            ), t
+    if k == 1:
+        from gymnasium.utils.env_match import check_environments_match
+
+        check_environments_match(
+            gym.make_vec("ChainMDP-v0", num_envs=1, n=n, obs_encoding=encoding),
+            _sync(1, n, encoding),
+            num_steps=2 * (n + 9),
+            info_comparison="equivalence",
+        )
+
+
+def test_bool_actions_are_an_error_not_a_mask():
+    envs = gym.make_vec("ChainMDP-v0", num_envs=2, n=N)
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match="actions must be an integer array"):
+        envs.step(np.ones(2, bool))
+
+
+def test_a_bad_reset_mask_is_refused_as_gymnasium_does():
+    envs = gym.make_vec("ChainMDP-v0", num_envs=3, n=N)
+    with pytest.raises(TypeError, match="reset_mask"):
+        envs.reset(options={"reset_mask": [True, False, False]})
+    with pytest.raises(ValueError, match="reset_mask"):
+        envs.reset(options={"reset_mask": np.zeros(3, bool)})
+
+
+def test_the_chains_time_limit_is_visible_to_gymnasium_wrappers():
+    env = gym.make("ChainMDP-v0", n=7)
+    assert env.spec.max_episode_steps == 16
+    wrapped = gym.wrappers.TimeAwareObservation(gym.make("ChainMDP-v0", n=7))
+    obs, _ = wrapped.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        obs, _, terminated, truncated, _ = wrapped.step(1)
+        steps, done = steps + 1, terminated or truncated
+    assert steps == 16 and obs[-1] == 16  # the elapsed steps, appended
+    envs = gym.make_vec(
+        "ChainMDP-v0",
+        num_envs=2,
+        n=7,
+        vectorization_mode="sync",
+        wrappers=[gym.wrappers.TimeAwareObservation],
+    )
+    assert envs.reset(seed=0)[0].shape == (2, 8)
+
+
+def test_the_bandit_refuses_nan_means_and_any_render_mode_in_one_line():
+    with pytest.raises(ValueError, match="means must be finite numbers"):
+        gym.make("GaussianBandit-v0", means=[0.0, float("nan")])
+    with pytest.raises(ValueError, match="render_mode must be None"):
+        gym.make("GaussianBandit-v0", render_mode="human")
