@@ -388,6 +388,7 @@ def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
         return _parse_resolved(raw, source)
     if scale not in scales:
         _fail(source, "scales", f"unknown scale {scale!r}; this protocol has {list(scales)}")
+    _parse_resolved(raw, source)  # a mistake in the file itself is named as such, not by scale
     return _check_scale(raw, source, scale)
 
 

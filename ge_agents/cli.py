@@ -94,7 +94,25 @@ def make_envs(env_id: str, env_kwargs: dict[str, Any], count: int) -> list[gym.E
     try:
         return [gym.make(env_id, **env_kwargs) for _ in range(count)]
     except (TypeError, ValueError) as error:
-        raise UsageError(f"--env-kwargs: {error}") from error
+        allowed = _env_kwargs(env_id)
+        hint = f"; {env_id} takes {', '.join(allowed)}" if allowed else ""
+        raise UsageError(f"--env-kwargs: {str(error).splitlines()[0]}{hint}") from error
+
+
+def _env_kwargs(env_id: str) -> list[str]:
+    """The keyword arguments ``env_id``'s entry point names (and ``max_episode_steps``)."""
+    import inspect
+
+    from gymnasium.envs.registration import load_env_creator
+
+    creator = load_env_creator(gym.spec(env_id).entry_point)
+    target = creator.__init__ if isinstance(creator, type) else creator
+    names = [
+        p.name
+        for p in inspect.signature(target).parameters.values()
+        if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+    ]
+    return [*names, "max_episode_steps"]
 
 
 def summary_line(seed: int, rows: list[dict[str, Any]], greedy_return: float) -> str:
@@ -112,6 +130,8 @@ def train(args: argparse.Namespace) -> None:
     """Run ``ge-train`` for parsed arguments."""
     if args.algorithm not in ALGORITHMS:
         raise UsageError(f"unknown algorithm {args.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
+    if any(seed < 0 for seed in args.seeds):
+        raise UsageError(f"--seeds must be integers >= 0, got {args.seeds}")
     if len(set(args.seeds)) != len(args.seeds):
         raise UsageError(f"--seeds repeats a seed: {args.seeds}")
     if args.episodes < 1:

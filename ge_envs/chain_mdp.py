@@ -191,14 +191,16 @@ class ChainMDPEnv(gym.Env):
         return None
 
 
-def make_chain_env(**kwargs) -> gym.Env:
+def make_chain_env(
+    n: int = 10, obs_encoding: str = "thermometer", render_mode: str | None = None
+) -> gym.Env:
     """``ChainMDP-v0``'s entry point: the chain inside a ``TimeLimit`` of its own n + 9 steps.
 
     The chain ends its episodes itself; the wrapper only makes that limit visible to Gymnasium
     (``env.spec.max_episode_steps``), which ``TimeAwareObservation`` and ``make_vec``'s wrappers
     read, since a registration cannot state a limit that depends on ``n``.
     """
-    env = ChainMDPEnv(**kwargs)
+    env = ChainMDPEnv(n=n, obs_encoding=obs_encoding, render_mode=render_mode)
     return gym.wrappers.TimeLimit(env, env.max_steps)
 
 

@@ -238,3 +238,10 @@ def test_seed_schedule_is_the_documented_derivation():
     assert (
         run_seeds("p", "ge", "", 3) != run_seeds("p", "dqn", "", 3) != run_seeds("p", "ge", "", 4)
     )
+
+
+def test_a_mistake_in_the_file_itself_is_not_blamed_on_the_scale_applied(write_protocol, capsys):
+    path = write_protocol(TINY.replace("seeds: 3", "seeds: three"))
+    assert main(["run", str(path), "--scale", "quick", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "seeds: must be a count >= 1" in err and "scales.quick applied" not in err

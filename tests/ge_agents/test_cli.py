@@ -50,6 +50,11 @@ def test_ge_train_on_the_chain_writes_csvs_agents_and_a_summary_per_seed(tmp_pat
         (["ge", "ChainMDP-v0", "--seeds", "x"], "argument --seeds: invalid int value"),
         (["ge"], "the following arguments are required: env_id"),
         (["ddpg", "CartPole-v1"], "ddpg cannot act in CartPole-v1, whose actions are discrete"),
+        (
+            ["ge", "ChainMDP-v0", "--env-kwargs", "m=50"],
+            "ChainMDP-v0 takes n, obs_encoding, render_mode, max_episode_steps",
+        ),
+        (["ge", "ChainMDP-v0", "--seeds", "-1"], "--seeds must be integers >= 0, got [-1]"),
         (["ge", "InvertedPendulum-v5"], "allowed: ddpg, ddpg-noisynet, ddpg-ge"),
     ],
 )

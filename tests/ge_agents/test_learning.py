@@ -1,4 +1,5 @@
-"""Learning checks: fixed seeds, thresholds that a broken agent misses (SPEC 6 set them)."""
+"""Learning checks: fixed seeds, thresholds that a broken agent misses (set from prototype runs:
+GE solved every chain run of n = 10, 50, 100; a faithful NoisyNet can stay at s1 forever)."""
 
 import gymnasium as gym
 import numpy as np
@@ -50,7 +51,11 @@ def initial_greedy_reaches_goal(algorithm, n, seed):
 
 
 def unlucky_seeds(algorithm, n, count):
-    """The first seeds whose untrained greedy policy does not already reach sN (SPEC 6)."""
+    """The first seeds whose untrained greedy policy does not already reach sN.
+
+    With the thermometer encoding a fresh network often prefers "right" everywhere; such lucky
+    seeds would solve the chain in episode 1 whatever the algorithm.
+    """
     return [s for s in range(100) if not initial_greedy_reaches_goal(algorithm, n, s)][:count]
 
 
@@ -63,7 +68,7 @@ def test_reaches_the_optimal_greedy_return_on_chain_n10_for_3_of_3_seeds(algorit
 
 @pytest.mark.slow
 def test_noisynet_reaches_the_optimal_greedy_return_on_chain_n10_for_2_of_3_seeds():
-    # SPEC 6: a faithful NoisyNet can stay at s1 forever, so one failure is allowed. On these
+    # A faithful NoisyNet can stay at s1 forever, so one failure is allowed. On these
     # seeds (1, 4, 7) none failed when this was written: all three solved within 60 episodes.
     solved_at = episodes_to_optimal_greedy("noisynet", 10, unlucky_seeds("noisynet", 10, 3), 300)
     assert sum(v is not None for v in solved_at.values()) >= 2, solved_at
@@ -105,7 +110,7 @@ def test_dqn_reaches_windowed_return_150_on_cartpole_within_50000_steps():
 
 @pytest.mark.slow
 def test_ge_widens_the_weights_of_states_it_has_not_visited():
-    """SPEC 6, the README's "why GE escapes": the entropy term, with no data gradient on the
+    """The README's "why GE escapes": the entropy term, with no data gradient on the
     weights that unvisited states use, grows their sigma steadily (Adam steps of ~lr)."""
     seed = unlucky_seeds("ge", 50, 1)[0]
     env = gym.make("ChainMDP-v0", n=50)

@@ -1,4 +1,4 @@
-"""Losses are pure functions; checked on hand-made tensors against the formulas of SPEC 3."""
+"""Losses are pure functions; checked on hand-made tensors against the papers' formulas."""
 
 import math
 
