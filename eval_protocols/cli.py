@@ -20,10 +20,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from eval_protocols import spec
-from eval_protocols.plots import plot_folder
-from eval_protocols.report import report
-from eval_protocols.runner import Interrupted, run_protocols
+# The commands import what they need when they run (torch, matplotlib, pandas take seconds),
+# so that --help and argument errors answer at once.
 
 
 class UsageError(Exception):
@@ -95,7 +93,9 @@ def build_parser() -> Parser:
     return parser
 
 
-def _protocol_of(folder: Path) -> spec.Protocol:
+def _protocol_of(folder: Path):
+    from eval_protocols import spec
+
     path = folder / "protocol.yaml"
     if not path.is_file():
         raise UsageError(f"{folder}: not a results folder (no protocol.yaml); pass DIR/<protocol>")
@@ -131,22 +131,29 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     if args.checkpoint_every < 0:
         raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
+    from eval_protocols import spec
+    from eval_protocols.runner import Interrupted, run_protocols
+
     protocols = [spec.load(name, args.scale) for name in args.protocols]
     _check_out_folder(args.out, protocols)
     if args.force:
         for protocol in protocols:
             _remove_results(args.out / protocol.name)
     skipped = {p.name: len(_finished_runs(args.out / p.name)) for p in protocols}
-    results = run_protocols(
-        protocols,
-        args.out,
-        args.jobs,
-        args.executor,
-        args.address,
-        not args.no_progress,
-        args.record_wall_time,
-        args.checkpoint_every,
-    )
+    try:
+        results = run_protocols(
+            protocols,
+            args.out,
+            args.jobs,
+            args.executor,
+            args.address,
+            not args.no_progress,
+            args.record_wall_time,
+            args.checkpoint_every,
+        )
+    except Interrupted as interrupted:
+        print(f"ge-eval: {interrupted}", file=sys.stderr)
+        return 130
     failed = False
     for name, statuses in results.items():
         failures = {run: status for run, status in statuses.items() if status != "done"}
@@ -173,6 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command == "list":
+            from eval_protocols import spec
+
             for name in spec.builtin_names():
                 print(f"{name:28} {spec.load(name).description}")
             return 0
@@ -180,18 +189,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         protocol = _protocol_of(args.folder)
         if args.command == "plot":
+            from eval_protocols.plots import plot_folder
+
             for path in plot_folder(args.folder, protocol):
                 print(path)
             return 0
+        from eval_protocols.report import report
+
         print(report(args.folder, protocol), end="")
         return 0
-    except Interrupted as interrupted:
-        print(f"ge-eval: {interrupted}", file=sys.stderr)
-        return 130
     except KeyboardInterrupt:  # before any run started
         print("ge-eval: interrupted", file=sys.stderr)
         return 130
-    except (UsageError, spec.ProtocolError, ValueError, FileNotFoundError) as error:
+    except (UsageError, ValueError, FileNotFoundError) as error:  # ProtocolError is a ValueError
         print(
             f"ge-eval: error: {error}" if not str(error).startswith("ge-eval") else f"{error}",
             file=sys.stderr,

@@ -133,3 +133,17 @@ def test_ctrl_c_stops_a_sweep_within_5_s_with_one_line_and_a_rerun_finishes_it(
     for name in files:
         assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
     assert not [p for p in out.rglob(".*")]
+
+
+def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from eval_protocols.cli import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "main(['run', 'fig2a-chain-n10', '--jobs', '0'])\n"
+        "print(sorted({'torch', 'matplotlib', 'pandas'} & set(sys.modules)))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout + result.stderr
