@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -134,6 +135,9 @@ def _run(args: argparse.Namespace) -> int:
     from eval_protocols import spec
     from eval_protocols.runner import Interrupted, run_protocols
 
+    # Ctrl-C (SIGINT) stops a sweep even where the shell started us with SIGINT ignored (a
+    # background job), where Python would not turn it into KeyboardInterrupt.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     protocols = [spec.load(name, args.scale) for name in args.protocols]
     _check_out_folder(args.out, protocols)
     if args.force:
