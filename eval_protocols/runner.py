@@ -35,6 +35,7 @@ import math
 import multiprocessing
 import platform
 import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -693,19 +694,23 @@ def _run_jobs(
     desc = (
         f"{names[0]}{phase} runs" if len(names) == 1 else f"{phase} runs of {len(names)} protocols"
     )
-    bar = tqdm(
-        total=sum(len(j.members) for j in todo),
-        desc=desc.strip(),
-        unit="run",
-        disable=not progress,
-    )
+    # bars on a terminal; in a log file (not a terminal) a plain line per finished batch, since
+    # a bar there is one long run of carriage returns
+    plain = progress and not sys.stderr.isatty()
+    total = sum(len(j.members) for j in todo)
+    bars = progress and not plain
+    bar = tqdm(total=total, desc=desc.strip(), unit="run", disable=not bars)
     total_episodes = sum(len(j.members) * j.protocol.budget.episodes for j in todo)
-    episodes = tqdm(total=total_episodes, desc="episodes", unit="ep", disable=not progress)
+    episodes = tqdm(total=total_episodes, desc="episodes", unit="ep", disable=not bars)
     results: dict[str, dict[str, str]] = {name: {} for name in names}
+    finished = [0]
 
     def collect(job: Job, statuses: dict[str, str]) -> None:
         results[job.protocol.name].update(statuses)
         bar.update(len(statuses))
+        finished[0] += len(statuses)
+        if plain:
+            print(f"{desc.strip()}: {finished[0]}/{total} finished", file=sys.stderr, flush=True)
 
     try:
         if todo and executor == "ray":

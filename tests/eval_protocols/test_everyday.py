@@ -147,3 +147,17 @@ def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout + result.stderr
+
+
+def test_progress_in_a_log_file_is_plain_lines_not_carriage_returns(write_protocol, tmp_path):
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "eval_protocols.cli", "run", str(write_protocol())]
+    result = subprocess.run(
+        [*command, "--out", str(tmp_path), "--jobs", "1"], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr
+    assert "\r" not in result.stderr
+    lines = result.stderr.splitlines()
+    assert lines[-1] == "tiny-chain runs: 6/6 finished" and len(lines) == 2  # 2 batches
