@@ -17,7 +17,12 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 
-from eval_protocols.metrics import mean_with_ci, state_visit_frequency, windowed_return  # noqa: E402
+from eval_protocols.metrics import (  # noqa: E402
+    final_scores,
+    mean_with_ci,
+    state_visit_frequency,
+    windowed_return,
+)
 from ge_envs.metrics import PAPER_METRICS  # noqa: E402
 
 # Each DDPG variant shares the colour of the value learner its critic is.
@@ -145,7 +150,7 @@ def final_by_run(frame: pd.DataFrame, window: int) -> dict[str, np.ndarray]:
     finals = {}
     for label, rows in train.groupby("agent", sort=True):
         per_seed = [r.sort_values("episode")["metric"].to_numpy() for _, r in rows.groupby("seed")]
-        finals[label] = np.array([values[-window:].mean() for values in per_seed])
+        finals[label] = final_scores(np.stack(per_seed), window)
     return finals
 
 

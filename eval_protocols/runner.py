@@ -512,7 +512,6 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
         resume=None if saved is None else saved["loop"],
     )
     common = {
-        "protocol": protocol.name,
         "lockstep_batch": job.keys,
         "episodes": budget.episodes,
         "wall_s": round(time.perf_counter() - start, 3),

@@ -22,6 +22,7 @@ import yaml
 
 import ge_envs
 from ge_agents import ALGORITHMS, LearnerConfig
+from ge_agents.algorithms import action_mismatch
 
 NAME_PATTERN = re.compile(r"^[a-z0-9-]+$")
 TOP_KEYS = (
@@ -261,12 +262,9 @@ def _check_env(source: str, value: Any) -> tuple[str, dict, gym.Space]:
 
 def _check_action_kind(source: str, label: str, algorithm: str, env_id: str, space) -> None:
     """A built-in algorithm must fit the env's actions: value learners discrete, ddpg a Box."""
-    if is_outside_agent(algorithm):
-        return
-    continuous = isinstance(space, gym.spaces.Box)
-    if ALGORITHMS[algorithm].actor_critic != continuous:
-        kind = "continuous" if continuous else "discrete"
-        allowed = [name for name, a in ALGORITHMS.items() if a.actor_critic == continuous]
+    mismatch = None if is_outside_agent(algorithm) else action_mismatch(algorithm, space)
+    if mismatch:
+        kind, allowed = mismatch
         _fail(
             source,
             f"agents.{label}.algorithm",

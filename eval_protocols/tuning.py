@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from eval_protocols.metrics import final_scores
 from eval_protocols.results import run_dir, write_csv_atomic, write_text_atomic
 from eval_protocols.spec import Protocol
 
@@ -27,13 +28,10 @@ RULES = {"highest-final-mean": np.mean, "highest-final-median": np.median}
 
 
 def final_metric(path: Path, window: int) -> float:
-    """A run's final windowed training metric: the mean of its last ``window`` training episodes.
-
-    The same number as ``metrics.final_scores`` gives the report for that run.
-    """
+    """A run's final windowed training metric (``metrics.final_scores``, as the report's)."""
     rows = pd.read_csv(path)
     train = rows[rows["phase"] == "train"].sort_values("episode")
-    return float(train["metric"].to_numpy()[-window:].mean())
+    return float(final_scores(train["metric"].to_numpy()[None], window)[0])
 
 
 def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
@@ -62,7 +60,7 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
                 points[run.grid_point] = {k: run.config[k] for k in tuning.grid[label]}
         if not scores:
             continue
-        best = max(scores, key=lambda key: (scores[key], -list(scores).index(key)))
+        best = max(scores, key=scores.get)  # the first of equal scores, in grid order
         chosen[label] = points[best]
         selection[label] = {
             "rule": protocol.tune.select,

@@ -141,6 +141,18 @@ ALGORITHMS: dict[str, Algorithm] = {
 }
 
 
+def action_mismatch(algorithm: str, action_space: gym.Space) -> tuple[str, list[str]] | None:
+    """Why ``algorithm`` cannot act in ``action_space``: (its kind, the algorithms that can).
+
+    The value learners need discrete actions, the ``ddpg`` family a ``Box``; None if it fits.
+    """
+    continuous = isinstance(action_space, gym.spaces.Box)
+    if ALGORITHMS[algorithm].actor_critic == continuous:
+        return None
+    allowed = [name for name, a in ALGORITHMS.items() if a.actor_critic == continuous]
+    return ("continuous" if continuous else "discrete"), allowed
+
+
 def make_agent(
     algorithm: str,
     observation_space: gym.Space,

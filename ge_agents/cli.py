@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 import ge_envs
-from ge_agents.algorithms import ALGORITHMS, make_agent
+from ge_agents.algorithms import ALGORITHMS, action_mismatch, make_agent
 from ge_agents.config import LearnerConfig
 from ge_agents.training import Episode, result_row, run_episode, train_lockstep, write_results_csv
 
@@ -142,10 +142,9 @@ def train(args: argparse.Namespace) -> None:
         raise UsageError(f"--set: {error}") from error
     env_kwargs = parse_assignments(args.env_kwargs, "--env-kwargs")
     envs = make_envs(args.env_id, env_kwargs, len(args.seeds))
-    continuous = isinstance(envs[0].action_space, gym.spaces.Box)
-    if ALGORITHMS[args.algorithm].actor_critic != continuous:
-        kind = "continuous" if continuous else "discrete"
-        allowed = [name for name, a in ALGORITHMS.items() if a.actor_critic == continuous]
+    mismatch = action_mismatch(args.algorithm, envs[0].action_space)
+    if mismatch:
+        kind, allowed = mismatch
         raise UsageError(
             f"{args.algorithm} cannot act in {args.env_id}, whose actions are {kind}; "
             f"allowed: {', '.join(allowed)}"

@@ -169,7 +169,8 @@ def train_lockstep(
     seeds = list(agent.seeds if seeds is None else seeds)
     eval_env_seeds = list(env_seeds if eval_env_seeds is None else eval_env_seeds)
     snapshot = getattr(agent, "state", None)
-    envs = [ReplayableEnv(env) for env in envs]
+    if checkpoint or resume:  # only a checkpoint needs what rebuilds each env's state
+        envs = [ReplayableEnv(env) for env in envs]
     if resume is None:
         obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, env_seeds, strict=True)])
         state = LockstepState(
