@@ -36,6 +36,7 @@ import multiprocessing
 import platform
 import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -582,6 +583,9 @@ def _one_thread() -> None:
 def _worker_init() -> None:
     _one_thread()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops its workers itself
+    # A worker's bars are off, but tqdm's default lock is a named semaphore that a worker
+    # stopped by Ctrl-C would leak (Python then warns about it at exit): use a thread lock.
+    tqdm.set_lock(threading.RLock())
 
 
 def write_protocol(protocol: Protocol, out: Path) -> Path:
