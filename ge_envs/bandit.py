@@ -8,12 +8,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ge_envs._checks import check_int
+from ge_envs._checks import PlainSpec, check_int
 
 DEFAULT_ARMS = 10
 
 
-class GaussianBanditEnv(gym.Env):
+class GaussianBanditEnv(PlainSpec, gym.Env):
     """K arms whose rewards are Gaussian with unknown means and a known standard deviation.
 
     ## Description

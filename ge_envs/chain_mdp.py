@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from ge_envs._checks import check_choice, check_int
+from ge_envs._checks import PlainSpec, check_choice, check_int
 
 ENCODINGS = ("thermometer", "onehot")
 LEFT, RIGHT = 0, 1
@@ -87,7 +87,7 @@ def _render_rgb(state: int, n: int, cell: int = 16) -> np.ndarray:
     return image
 
 
-class ChainMDPEnv(gym.Env):
+class ChainMDPEnv(PlainSpec, gym.Env):
     """A chain of ``n`` states where exploration, not credit assignment, is the hard part.
 
     ## Description
@@ -204,7 +204,7 @@ def make_chain_env(
     return gym.wrappers.TimeLimit(env, env.max_steps)
 
 
-class ChainMDPVectorEnv(VectorEnv):
+class ChainMDPVectorEnv(PlainSpec, VectorEnv):
     """``num_envs`` chains stepped together as numpy array operations (no loop over envs).
 
     Same dynamics, observations, rewards and ``info["state"]`` as :class:`ChainMDPEnv`, and the

@@ -150,3 +150,18 @@ def test_the_bandit_refuses_nan_means_and_any_render_mode_in_one_line():
         gym.make("GaussianBandit-v0", means=[0.0, float("nan")])
     with pytest.raises(ValueError, match="render_mode must be None"):
         gym.make("GaussianBandit-v0", render_mode="human")
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: gym.make("ChainMDP-v0", n=np.int64(5)),
+        lambda: gym.make_vec("ChainMDP-v0", num_envs=np.int64(2), n=np.int64(6)),
+        lambda: gym.make("GaussianBandit-v0", means=np.array([0.0, 1.0]), sigma=np.float64(0.5)),
+    ],
+)
+def test_numpy_arguments_leave_a_spec_that_round_trips_through_json(make):
+    spec = make().spec
+    restored = gym.envs.registration.EnvSpec.from_json(spec.to_json())
+    assert restored.kwargs == spec.kwargs
+    assert all(type(v) in (int, float, str, list) for v in spec.kwargs.values()), spec.kwargs
