@@ -165,6 +165,11 @@ def train(args: argparse.Namespace) -> None:
     except ValueError as error:
         raise UsageError(str(error)) from error
     rows: dict[int, list[dict[str, Any]]] = {seed: [] for seed in args.seeds}
+    # a bar on a terminal; in a log file, where a bar is one long run of carriage returns, a
+    # plain line per tenth of the run
+    bar = not args.no_progress and sys.stderr.isatty()
+    plain_lines = not args.no_progress and not bar
+    total = len(args.seeds) * args.episodes
 
     def record(episode: Episode) -> None:
         metric = ge_envs.paper_metric(
@@ -173,12 +178,13 @@ def train(args: argparse.Namespace) -> None:
         rows[episode.seed].append(
             result_row(episode, "ge-train", args.env_id, args.algorithm, args.algorithm, metric)
         )
+        done = sum(len(r) for r in rows.values())  # ge-train runs no greedy episodes
+        if plain_lines and done * 10 // total > (done - 1) * 10 // total:
+            print(f"ge-train: {done}/{total} episodes", file=sys.stderr, flush=True)
 
     torch.set_num_threads(1)  # measured faster for these tiny networks
     torch.set_flush_denormal(True)  # Adam's moments of unused weights decay into denormals
-    finals = train_lockstep(
-        agent, envs, args.seeds, args.episodes, record, progress=not args.no_progress
-    )
+    finals = train_lockstep(agent, envs, args.seeds, args.episodes, record, progress=bar)
     for i, seed in enumerate(args.seeds):
         write_results_csv(out / f"seed-{seed}.csv", rows[seed])
         torch.save(finals[i], out / f"seed-{seed}.pt")

@@ -112,3 +112,22 @@ def test_ge_train_runs_the_ddpg_family_on_a_continuous_task(algorithm, tmp_path,
         assert [float(r["metric"]) for r in rows] == [float(r["length"]) for r in rows]
         assert (tmp_path / f"seed-{seed}.pt").exists()
     assert capsys.readouterr().out.count("seed ") == 2
+
+
+def test_ge_train_in_a_log_file_prints_a_plain_line_per_tenth_instead_of_a_bar(tmp_path):
+    argv = [
+        "dqn",
+        "ChainMDP-v0",
+        "--env-kwargs",
+        "n=5",
+        "--episodes",
+        "20",
+        "--out",
+        str(tmp_path),
+    ]
+    result = subprocess.run(
+        [sys.executable, "-m", "ge_agents.cli", *argv], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr
+    assert "\r" not in result.stderr
+    assert result.stderr.splitlines() == [f"ge-train: {k}/20 episodes" for k in range(2, 21, 2)]
