@@ -38,10 +38,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+import torch
 
 from ge_agents.actor_critic import ActorCriticLearner
 from ge_agents.config import LearnerConfig
-from ge_agents.learner import Learner
+from ge_agents.learner import Learner, space_from_record
 from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear
 from ge_agents.returns import CategoricalReturn, GaussianReturn, PointReturn
 
@@ -200,3 +201,29 @@ def make_agent(
             raise ValueError("seed must be an int or a non-empty list of ints")
     learner = ActorCriticLearner if ALGORITHMS[algorithm].actor_critic else Learner
     return learner(ALGORITHMS[algorithm], observation_space, action_space, config, seeds, batched)
+
+
+def load_agent(path) -> Learner:
+    """Rebuild an agent from a file its ``save`` wrote, with no other argument.
+
+    The file holds the algorithm, the config, the seeds and the spaces, so this is
+    ``make_agent`` with what the file says, then ``load``: the same agent, random streams
+    included (not the replay buffer). ``ge-train`` and ``ge-eval run --save-agents`` write
+    such files (one seed each).
+    """
+    state = torch.load(path, weights_only=True)
+    if "observation_space" not in state:
+        raise ValueError(
+            f"{path} does not record its spaces (saved by an older version): build the agent "
+            "with make_agent and call its load()"
+        )
+    seeds = state["seeds"]
+    agent = make_agent(
+        state["algorithm"],
+        space_from_record(state["observation_space"]),
+        space_from_record(state["action_space"]),
+        state["config"],
+        seed=seeds if state["batched"] else seeds[0],
+    )
+    agent.load(path)
+    return agent

@@ -50,6 +50,8 @@ if TYPE_CHECKING:
     from ge_agents.algorithms import Algorithm
 
 STATE_FORMAT = 2
+RECENT_STATES = 256
+"""Stored transitions the training log's mean |Q| is measured on."""
 
 
 def seed_streams(seed: int) -> tuple[np.random.Generator, torch.Generator]:
@@ -179,6 +181,26 @@ def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rat
         _fused_adam(group, state, rate, rows)
 
 
+def space_record(space: gym.Space) -> dict[str, Any]:
+    """A ``Discrete`` or ``Box`` as plain values and tensors, loadable with ``weights_only``."""
+    if isinstance(space, gym.spaces.Discrete):
+        return {"n": int(space.n)}
+    return {
+        "low": torch.from_numpy(np.asarray(space.low, dtype=np.float64)),
+        "high": torch.from_numpy(np.asarray(space.high, dtype=np.float64)),
+        "dtype": str(space.dtype),
+    }
+
+
+def space_from_record(record: dict[str, Any]) -> gym.Space:
+    """The space ``space_record`` describes."""
+    if "n" in record:
+        return gym.spaces.Discrete(record["n"])
+    dtype = np.dtype(record["dtype"])
+    low, high = (record[key].numpy().astype(dtype) for key in ("low", "high"))
+    return gym.spaces.Box(low, high, dtype=dtype)
+
+
 class Learner:
     """S independent agents of one algorithm, trained in lockstep as one batched network.
 
@@ -209,6 +231,7 @@ class Learner:
         self.learning_rates = [c.learning_rate for c in self.seed_configs]
         self.epsilons = [c.epsilon for c in self.seed_configs]
         self.obs_dim, self.num_actions = self._check_spaces(observation_space, action_space)
+        self.observation_space, self.action_space = observation_space, action_space
         self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
         self.num_heads = self.config.num_heads if algorithm.ensemble else 1
         self.returns = algorithm.returns(self.config)
@@ -501,6 +524,7 @@ class Learner:
         count = self._loss_counts[i]
         entry = {"loss": self._loss_sums[i] / count if count else float("nan")}
         self._loss_sums[i], self._loss_counts[i] = 0.0, 0
+        entry["mean_abs_q"] = self._mean_abs_q(i)
         _, scales, all_scales, _ = self.online.cached_params()
         if all_scales.numel() == 0:
             return entry
@@ -510,6 +534,24 @@ class Learner:
             entry[f"sigma_theta_{layer}"] = float(values.mean())
         entry["sigma_theta_max"] = float(all_scales[i].max())
         return entry
+
+    def _mean_abs_q(self, i: int) -> float:
+        """Seed i's mean |Q| under the mean theta over its last ``RECENT_STATES`` transitions.
+
+        Every action's value (a critic's: the stored action's); NaN before any transition. It
+        reads the buffer in order and draws no random numbers: logging leaves the run unchanged.
+        """
+        count = min(len(self.buffer), RECENT_STATES)
+        if count == 0:
+            return float("nan")
+        rows = (self.buffer.cursor - 1 - np.arange(count)) % self.buffer.storage.shape[1]
+        batch = {
+            key: torch.from_numpy(self.buffer.data[key][:, rows]) for key in ("obs", "action")
+        }
+        if self.action_dim is None:
+            batch["action"] = batch["action"].long()
+        out = self.online.q(self.online.cached_params(), self._inputs(batch), Noise.MEAN, None)
+        return float(self.returns.values(out)[i].abs().mean())
 
     # ---- saving -------------------------------------------------------------------------------
 
@@ -524,6 +566,9 @@ class Learner:
             "config": self._config_record(),
             "seeds": self.seeds,
             "spaces": [self.obs_dim, self.num_actions],
+            "observation_space": space_record(self.observation_space),
+            "action_space": space_record(self.action_space),
+            "batched": self.batched,
             "counters": [self.env_steps, self.updates],
             "heads": torch.from_numpy(self.heads.copy()),
             "numpy_streams": [rng.bit_generator.state for rng in self.rngs],
@@ -537,6 +582,7 @@ class Learner:
         state = _select_seeds(state, seed_index, self.num_seeds)
         for key in ("seeds", "numpy_streams", "torch_streams"):
             state[key] = state[key][seed_index : seed_index + 1]
+        state["batched"] = False
         state["config"] = dataclasses.asdict(self.seed_configs[seed_index])
         return state
 

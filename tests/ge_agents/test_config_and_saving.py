@@ -107,3 +107,46 @@ def test_load_restores_the_random_streams(tmp_path):
     obs = np.tril(np.ones((10, 10), dtype=np.float32))[2]
     for _ in range(3):  # the same theta ~ q draws as the saved agent would make next
         np.testing.assert_array_equal(restored.q_values(obs), agent.q_values(obs))
+
+
+@pytest.mark.parametrize("algorithm", ["ge", "c51", "ddpg-ge"])
+def test_load_agent_rebuilds_an_agent_from_its_file_alone(algorithm, tmp_path):
+    from ge_agents import load_agent
+    from tests.ge_agents.helpers import task_agent
+
+    agent, env = task_agent(algorithm, seed=3, learning_starts=50, sigma=0.2)
+    run_steps(agent, env, 120)
+    agent.save(tmp_path / "agent.pt")
+    restored = load_agent(tmp_path / "agent.pt")
+    assert (restored.algorithm.name, restored.seeds, restored.batched) == (algorithm, [3], False)
+    assert restored.config == agent.config and restored.config.sigma == 0.2
+    assert restored.action_space == env.action_space
+    obs = env.observation_space.sample()
+    np.testing.assert_array_equal(restored.act(obs, explore=False), agent.act(obs, explore=False))
+    np.testing.assert_array_equal(restored.act(obs), agent.act(obs))  # the same random streams
+
+
+def test_load_agent_keeps_a_lockstep_batch_and_its_per_seed_configs(tmp_path):
+    import gymnasium as gym
+
+    from ge_agents import load_agent
+
+    env = gym.make("ChainMDP-v0", n=10)
+    configs = [{"sigma": 0.1}, {"sigma": 0.3}]
+    batch = make_agent("ge", env.observation_space, env.action_space, configs, seed=[4, 5])
+    batch.save(tmp_path / "batch.pt")
+    restored = load_agent(tmp_path / "batch.pt")
+    assert restored.batched and restored.seeds == [4, 5]
+    assert [c.sigma for c in restored.seed_configs] == [0.1, 0.3]
+
+
+def test_the_training_log_entry_has_the_mean_abs_q_without_touching_the_random_streams():
+    (agent, env), (twin, twin_env) = (chain_agent("ge", learning_starts=50) for _ in range(2))
+    assert np.isnan(agent.diagnostics()["mean_abs_q"])  # nothing stored yet
+    first = run_steps(agent, env, 60), run_steps(twin, twin_env, 60)
+    stored = agent.buffer.data["obs"][0, :60]
+    expected = np.mean([np.abs(agent.q_values(obs, explore=False)) for obs in stored])
+    assert agent.diagnostics()["mean_abs_q"] == pytest.approx(expected, rel=1e-5)
+    then = run_steps(agent, env, 60), run_steps(twin, twin_env, 60)
+    np.testing.assert_array_equal(*first)
+    np.testing.assert_array_equal(*then)  # logging drew no random number
