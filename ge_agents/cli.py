@@ -1,17 +1,22 @@
 """``ge-train``: train one algorithm on one env ID, several seeds in lockstep.
 
     ge-train ALGORITHM ENV_ID [--env-kwargs k=v ...] [--seeds 0 1 2] [--episodes E]
-             [--set key=value ...] [--out DIR]
+             [--set key=value ...] [--out DIR] [--tensorboard DIR] [--force]
 
-Writes ``DIR/seed-<s>.csv`` (the results schema, ``ge_agents.training.RESULT_COLUMNS``) and
-``DIR/seed-<s>.pt`` (the agent when it finished) per seed, and prints one summary line per
-seed. Bad arguments exit with status 2 and one line naming the problem.
+Writes ``DIR/run.json`` (the command, the resolved config, the versions) before training, and
+per seed ``DIR/seed-<s>.csv`` (the results schema, ``ge_agents.training.RESULT_COLUMNS``),
+``DIR/seed-<s>.training.csv`` (the training log, a row per 20 episodes and one at the end) and ``DIR/seed-<s>.pt``
+(the agent when it finished; ``ge_agents.load_agent`` rebuilds it). Prints one summary line
+per seed. Bad arguments exit with status 2 and one line naming the problem.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
+import json
+import shlex
 import sys
 from collections.abc import Sequence
 from functools import partial
@@ -25,9 +30,18 @@ import torch
 import ge_envs
 from ge_agents.algorithms import ALGORITHMS, action_mismatch, make_agent
 from ge_agents.config import LearnerConfig
-from ge_agents.training import Episode, result_row, run_episode, train_lockstep, write_results_csv
+from ge_agents.run_log import ScalarWriter, check_tensorboard, package_versions, write_training_log
+from ge_agents.training import (
+    Episode,
+    result_row,
+    run_episode,
+    train_lockstep,
+    write_atomic,
+    write_results_csv,
+)
 
 SUMMARY_WINDOW = 20
+LOG_EVERY = 20  # episodes per training log row, the paper's iteration
 WORDS = {"true": True, "false": False, "none": None, "null": None}
 
 
@@ -83,6 +97,9 @@ def build_parser() -> Parser:
     parser.add_argument(
         "--force", action="store_true", help="overwrite the results of an earlier run in --out"
     )
+    parser.add_argument(
+        "--tensorboard", type=Path, default=None, metavar="DIR", help="TensorBoard scalars here"
+    )
     return parser
 
 
@@ -126,8 +143,70 @@ def summary_line(seed: int, rows: list[dict[str, Any]], greedy_return: float) ->
     )
 
 
-def train(args: argparse.Namespace) -> None:
-    """Run ``ge-train`` for parsed arguments."""
+class TrainingLog:
+    """``ge-train``'s training log: a row per seed every ``LOG_EVERY`` episodes and at the end.
+
+    A row holds the learner's diagnostics since the last one (mean loss, mean |Q|, the widths
+    of Gaussian q) and the env steps per second (each seed's steps; the batch runs S times as
+    many). With ``tensorboard``, the same numbers and every episode's return as scalars there.
+    """
+
+    def __init__(self, agent, seeds: list[int], episodes: int, tensorboard: Path | None):
+        self.agent, self.index = agent, {seed: i for i, seed in enumerate(seeds)}
+        self.episodes = episodes
+        self.entries: dict[int, list[dict[str, Any]]] = {seed: [] for seed in seeds}
+        self.last = {seed: (0, 0.0) for seed in seeds}  # (env steps, wall_s) of the last row
+        self.writers = {}
+        if tensorboard is not None:
+            self.writers = {seed: ScalarWriter(tensorboard / f"seed-{seed}") for seed in seeds}
+
+    def record(self, episode: Episode, metric: float) -> None:
+        """Log one finished training episode; every ``LOG_EVERY``-th and the last add a row."""
+        seed, steps = episode.seed, episode.env_steps
+        writer = self.writers.get(seed)
+        if writer is not None:
+            values = {"return": episode.episode_return, "metric": metric, "length": episode.length}
+            writer.add("episode", values, steps)
+        count = episode.episode + 1
+        if count % LOG_EVERY and count != self.episodes:
+            return
+        last_steps, last_wall = self.last[seed]
+        elapsed = episode.wall_s - last_wall
+        entry = {
+            "episode": count,
+            "env_steps": steps,
+            "env_steps_per_s": round((steps - last_steps) / elapsed, 1) if elapsed > 0 else "",
+            **self.agent.diagnostics(self.index[seed]),
+        }
+        self.entries[seed].append(entry)
+        self.last[seed] = steps, episode.wall_s
+        if writer is not None:
+            writer.add("train", entry, steps)
+
+    def close(self) -> None:
+        """Flush TensorBoard's files."""
+        for writer in self.writers.values():
+            writer.close()
+
+
+def write_run_record(out: Path, args, argv, config: LearnerConfig, env_kwargs) -> None:
+    """``run.json``: the command, the resolved config and the versions, before training."""
+    record = {
+        "command": shlex.join(["ge-train", *(sys.argv[1:] if argv is None else argv)]),
+        "algorithm": args.algorithm,
+        "env_id": args.env_id,
+        "env_kwargs": env_kwargs,
+        "seeds": args.seeds,
+        "episodes": args.episodes,
+        "config": dataclasses.asdict(config),
+        "versions": package_versions(),
+    }
+    text = json.dumps(record, indent=2, default=list) + "\n"
+    write_atomic(out / "run.json", lambda f: f.write(text))
+
+
+def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> None:
+    """Run ``ge-train`` for parsed arguments (``argv``: the command line, for ``run.json``)."""
     if args.algorithm not in ALGORITHMS:
         raise UsageError(f"unknown algorithm {args.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
     if any(seed < 0 for seed in args.seeds):
@@ -164,7 +243,14 @@ def train(args: argparse.Namespace) -> None:
         )
     except ValueError as error:
         raise UsageError(str(error)) from error
+    if args.tensorboard is not None:
+        try:
+            check_tensorboard()
+        except ValueError as error:
+            raise UsageError(str(error)) from error
+    write_run_record(out, args, argv, config, env_kwargs)
     rows: dict[int, list[dict[str, Any]]] = {seed: [] for seed in args.seeds}
+    log = TrainingLog(agent, args.seeds, args.episodes, args.tensorboard)
     # a bar on a terminal; in a log file, where a bar is one long run of carriage returns, a
     # plain line per tenth of the run
     bar = not args.no_progress and sys.stderr.isatty()
@@ -178,6 +264,7 @@ def train(args: argparse.Namespace) -> None:
         rows[episode.seed].append(
             result_row(episode, "ge-train", args.env_id, args.algorithm, args.algorithm, metric)
         )
+        log.record(episode, metric)
         done = sum(len(r) for r in rows.values())  # ge-train runs no greedy episodes
         if plain_lines and done * 10 // total > (done - 1) * 10 // total:
             print(f"ge-train: {done}/{total} episodes", file=sys.stderr, flush=True)
@@ -185,8 +272,10 @@ def train(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)  # measured faster for these tiny networks
     torch.set_flush_denormal(True)  # Adam's moments of unused weights decay into denormals
     finals = train_lockstep(agent, envs, args.seeds, args.episodes, record, progress=bar)
+    log.close()
     for i, seed in enumerate(args.seeds):
         write_results_csv(out / f"seed-{seed}.csv", rows[seed])
+        write_training_log(out / f"seed-{seed}.training.csv", log.entries[seed])
         torch.save(finals[i], out / f"seed-{seed}.pt")
         single = make_agent(
             args.algorithm, envs[i].observation_space, envs[i].action_space, config, seed=seed
@@ -200,7 +289,7 @@ def train(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ge-train``; returns the exit status."""
     try:
-        train(build_parser().parse_args(argv))
+        train(build_parser().parse_args(argv), argv)
     except UsageError as error:
         print(f"ge-train: error: {error}", file=sys.stderr)
         return 2

@@ -131,3 +131,39 @@ def test_ge_train_in_a_log_file_prints_a_plain_line_per_tenth_instead_of_a_bar(t
     assert result.returncode == 0, result.stderr
     assert "\r" not in result.stderr
     assert result.stderr.splitlines() == [f"ge-train: {k}/20 episodes" for k in range(2, 21, 2)]
+
+
+def test_ge_train_records_its_command_config_training_log_and_tensorboard_scalars(
+    tmp_path, capsys
+):
+    import json
+    from functools import partial
+
+    import gymnasium as gym
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from ge_agents import load_agent
+    from ge_agents.training import run_episode
+
+    out, board = tmp_path / "out", tmp_path / "board"
+    argv = ["ge", "ChainMDP-v0", "--env-kwargs", "n=5", "--seeds", "0", "1", "--episodes", "40"]
+    argv += ["--set", "learning_starts=20", "sigma=0.2", "--out", str(out), "--no-progress"]
+    assert main([*argv, "--tensorboard", str(board)]) == 0
+    record = json.loads((out / "run.json").read_text())
+    assert record["command"] == "ge-train " + " ".join([*argv, "--tensorboard", str(board)])
+    assert record["config"]["sigma"] == 0.2 and record["config"]["batch_size"] == 64  # resolved
+    assert record["env_kwargs"] == {"n": 5} and record["versions"]["torch"].startswith("2.")
+    with open(out / "seed-1.training.csv", newline="") as f:
+        log = list(csv.DictReader(f))
+    assert [int(row["episode"]) for row in log] == [20, 40]
+    assert float(log[1]["env_steps_per_s"]) > 0 and float(log[1]["mean_abs_q"]) > 0
+    assert float(log[1]["loss"]) > 0 and 0 < float(log[1]["sigma_theta_0"]) < 1
+    events = EventAccumulator(str(board / "seed-1")).Reload()
+    tags = events.Tags()["scalars"]
+    assert {"episode/return", "episode/metric", "train/loss", "train/sigma_theta_0"} <= set(tags)
+    assert len(events.Scalars("episode/return")) == 40
+    agent = load_agent(out / "seed-1.pt")  # from its file alone
+    assert (agent.seeds, agent.config.sigma) == ([1], 0.2)
+    greedy, _, _ = run_episode(partial(agent.act, explore=False), gym.make("ChainMDP-v0", n=5), 1)
+    summary = capsys.readouterr().out.splitlines()[1]
+    assert summary.endswith(f"greedy return {greedy:.3f}")
