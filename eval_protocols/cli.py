@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import signal
 import sys
 from collections.abc import Sequence
@@ -84,6 +85,18 @@ def build_parser() -> Parser:
         metavar="N",
         help="save each job every N iterations; a killed sweep's rerun resumes from there",
     )
+    run.add_argument(
+        "--save-agents",
+        action="store_true",
+        help="write each run's trained agent, runs/<agent>/seed-<s>.pt (ge_agents.load_agent)",
+    )
+    run.add_argument(
+        "--tensorboard",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write TensorBoard scalars of each run here as it finishes",
+    )
     run.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     for name, text in (
         ("plot", "write the protocol's figures beside the results"),
@@ -126,20 +139,27 @@ def _remove_results(folder: Path) -> None:
     (folder / "protocol.yaml").unlink(missing_ok=True)
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     """``ge-eval run``: every protocol is loaded and checked before any run starts."""
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     if args.checkpoint_every < 0:
         raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     from eval_protocols import spec
-    from eval_protocols.runner import Interrupted, run_protocols
+    from eval_protocols.runner import Interrupted, RunOptions, run_protocols
 
     # Ctrl-C (SIGINT) stops a sweep even where the shell started us with SIGINT ignored (a
     # background job), where Python would not turn it into KeyboardInterrupt.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     protocols = [spec.load(name, args.scale) for name in args.protocols]
     _check_out_folder(args.out, protocols)
+    if args.tensorboard is not None:
+        from ge_agents.run_log import check_tensorboard
+
+        check_tensorboard()
+    options = RunOptions(
+        args.record_wall_time, args.checkpoint_every, args.save_agents, args.tensorboard
+    )
     if args.force:
         for protocol in protocols:
             _remove_results(args.out / protocol.name)
@@ -152,8 +172,8 @@ def _run(args: argparse.Namespace) -> int:
             args.executor,
             args.address,
             not args.no_progress,
-            args.record_wall_time,
-            args.checkpoint_every,
+            options,
+            command=shlex.join(["ge-eval", *(sys.argv[1:] if argv is None else argv)]),
         )
     except Interrupted as interrupted:
         print(f"ge-eval: {interrupted}", file=sys.stderr)
@@ -190,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{name:28} {spec.load(name).description}")
             return 0
         if args.command == "run":
-            return _run(args)
+            return _run(args, argv)
         protocol = _protocol_of(args.folder)
         if args.command == "plot":
             from eval_protocols.plots import plot_folder

@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import concurrent.futures
 import copy
+import csv
 import dataclasses
 import hashlib
 import importlib
+import io
 import json
 import math
 import multiprocessing
-import platform
 import signal
 import sys
 import threading
@@ -41,7 +42,6 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +57,8 @@ from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
 from eval_protocols.tuning import select
 from ge_agents import make_agent
-from ge_agents.config import PER_SEED_FIELDS
+from ge_agents.config import PER_SEED_FIELDS, LearnerConfig
+from ge_agents.run_log import package_versions
 from ge_agents.training import Episode, result_row, train_lockstep, write_atomic
 from ge_envs.chain_mdp import episode_length
 
@@ -69,21 +70,21 @@ class Files:
 
     A Ray task keeps them (``keep=True``) and returns them with its statuses, so the driver
     writes every file under its own ``--out``: nothing depends on the workers' folders or disks.
-    A kept file is (path relative to ``out``, text), or (path, None) for a removal.
+    A kept file is (path relative to ``out``, text or bytes), or (path, None) for a removal.
     """
 
     def __init__(self, out: Path, keep: bool = False):
         self.out, self.keep = Path(out), keep
-        self.kept: list[tuple[str, str | None]] = []
+        self.kept: list[tuple[str, str | bytes | None]] = []
         self.written: set[Path] = set()
 
-    def write(self, path: Path, text: str) -> None:
-        """Write ``text`` to ``path`` (under ``out``), or keep it."""
+    def write(self, path: Path, content: str | bytes) -> None:
+        """Write ``content`` (text, or bytes) to ``path`` (under ``out``), or keep it."""
         self.written.add(path)
         if self.keep:
-            self.kept.append((str(path.relative_to(self.out)), text))
+            self.kept.append((str(path.relative_to(self.out)), content))
         else:
-            write_text_atomic(path, text)
+            _write_content(path, content)
 
     def remove(self, path: Path) -> None:
         """Remove ``path`` if it exists (a stale failure note), or keep the removal."""
@@ -97,14 +98,36 @@ class Files:
         return path in self.written or (not self.keep and path.exists())
 
 
-def write_kept(out: Path, kept: list[tuple[str, str | None]]) -> None:
+def _write_content(path: Path, content: str | bytes) -> None:
+    if isinstance(content, bytes):
+        write_atomic(path, lambda f: f.write(content), mode="wb")
+    else:
+        write_text_atomic(path, content)
+
+
+def write_kept(out: Path, kept: list[tuple[str, str | bytes | None]]) -> None:
     """Write (or remove) the files a remote job kept, under the driver's ``out``, in order."""
-    for relative, text in kept:
+    for relative, content in kept:
         path = Path(out) / relative
-        if text is None:
+        if content is None:
             path.unlink(missing_ok=True)
         else:
-            write_text_atomic(path, text)
+            _write_content(path, content)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What every job of a sweep does besides training (``ge-eval run``'s flags)."""
+
+    record_wall_time: bool = False
+    """Write wall-clock columns (``wall_s``, ``env_steps_per_s``); else they stay blank, so a
+    rerun writes the same bytes."""
+    checkpoint_every: int = 0
+    """Save the job every this many iterations (0: never), to resume it after a kill."""
+    save_agents: bool = False
+    """Write each run's trained agent, ``seed-<s>.pt`` (``ge_agents.load_agent`` reads it)."""
+    tensorboard: Path | None = None
+    """Where the driver writes TensorBoard scalars of each run as it finishes."""
 
 
 @dataclass(frozen=True)
@@ -115,9 +138,7 @@ class Job:
     members: tuple[tuple[Run, int], ...]
     """(run, seed) per row of the lockstep batch: one agent's seeds, of one or more grid points."""
     out: Path
-    record_wall_time: bool = False
-    checkpoint_every: int = 0
-    """Save the job every this many iterations (0: never), to resume it after a kill."""
+    options: RunOptions = RunOptions()
 
     @property
     def algorithm(self) -> str:
@@ -197,9 +218,7 @@ class TrajectoryRecorder(gym.Wrapper):
         return result
 
 
-def plan(
-    protocol: Protocol, out: Path, record_wall_time: bool = False, checkpoint_every: int = 0
-) -> list[Job]:
+def plan(protocol: Protocol, out: Path, options: RunOptions = RunOptions()) -> list[Job]:
     """Every job of ``protocol`` whose runs are not all finished under ``out``.
 
     An agent's (grid point, seed) runs are cut into lockstep batches of at most ``MAX_LOCKSTEP``
@@ -222,7 +241,7 @@ def plan(
                     if not (run_dir(out, protocol, run) / f"seed-{seed}.csv").exists()
                 )
                 if todo:
-                    jobs.append(Job(protocol, todo, out, record_wall_time, checkpoint_every))
+                    jobs.append(Job(protocol, todo, out, options))
     return jobs
 
 
@@ -284,17 +303,6 @@ def expected_cost(job: Job) -> float:
 def schedule(jobs: Iterable[Job]) -> list[Job]:
     """``jobs`` longest expected first (so workers finish together); ties by name and seeds."""
     return sorted(jobs, key=lambda j: (-expected_cost(j), j.protocol.name, j.keys))
-
-
-def _versions() -> dict[str, str]:
-    names = ("ge-exploration", "gymnasium", "numpy", "torch", "mujoco")
-    versions = {"python": platform.python_version()}
-    for name in names:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
 
 
 def _make_agent(job: Job, env: gym.Env, agent_seeds: list[int]):
@@ -394,6 +402,7 @@ class RunRecorder:
         self.visits = {i: [] for i in members}
         self.trajectories = {i: [] for i in members}
         self.training_log = {i: [] for i in members}
+        self.last_logged = {i: (0, 0.0) for i in members}  # (env steps, wall_s) of the last row
         self.failed: dict[int, str] = {}
 
     def record(self, episode: Episode) -> None:
@@ -419,19 +428,35 @@ class RunRecorder:
             metric,
             per_iteration,
         )
-        if not self.job.record_wall_time:
+        if not self.job.options.record_wall_time:
             row["wall_s"] = ""  # wall time is in the summary; the CSV stays byte-identical
         self.rows[i].append(row)
         if episode.phase == "train":
             self._record_states(i, episode, row["iteration"])
             if (episode.episode + 1) % per_iteration == 0 and hasattr(self.agent, "diagnostics"):
-                entry = self.agent.diagnostics(i)
-                log = {"iteration": row["iteration"], "env_steps": episode.env_steps, **entry}
-                self.training_log[i].append(log)
+                self._log_iteration(i, episode, row["iteration"])
+
+    def _log_iteration(self, i: int, episode: Episode, iteration: int) -> None:
+        """A training log row: the learner's diagnostics, and env steps per second.
+
+        The speed counts each seed's steps (the batch runs S times as many); it is blank unless
+        wall time is recorded, so reruns write the same bytes.
+        """
+        steps, (last_steps, last_wall) = episode.env_steps, self.last_logged[i]
+        elapsed = episode.wall_s - last_wall
+        speed = round((steps - last_steps) / elapsed, 1) if elapsed > 0 else ""
+        log = {
+            "iteration": iteration,
+            "env_steps": steps,
+            "env_steps_per_s": speed if self.job.options.record_wall_time else "",
+            **self.agent.diagnostics(i),
+        }
+        self.training_log[i].append(log)
+        self.last_logged[i] = steps, episode.wall_s
 
     def state(self) -> dict:
         """What has been recorded so far, for a checkpoint."""
-        kept = ("rows", "visits", "trajectories", "training_log", "failed")
+        kept = ("rows", "visits", "trajectories", "training_log", "last_logged", "failed")
         return {key: copy.deepcopy(getattr(self, key)) for key in kept}
 
     def restore(self, state: dict) -> None:
@@ -469,6 +494,10 @@ class RunRecorder:
             log = self.training_log[i]
             rows = [list(entry.values()) for entry in log]
             files.write(job.path(i, ".training.csv"), csv_text(list(log[0]), rows))
+        if job.options.save_agents and hasattr(self.agent, "state"):  # built-in agents
+            buffer = io.BytesIO()
+            torch.save(self.agent.state(i), buffer)
+            files.write(job.path(i, ".pt"), buffer.getvalue())
         files.write(job.path(i, ".json"), json.dumps(summary, indent=2) + "\n")
         files.write(job.path(i, ".csv"), results_text(self.rows[i]))
         files.remove(job.path(i, ".failed.txt"))
@@ -508,8 +537,8 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
         progress=False,
         seeds=list(range(count)),  # episodes name their member; the recorder maps it back
         eval_env_seeds=[s.eval_env_seed for s in seeds],
-        checkpoint=checkpoint if job.checkpoint_every else None,
-        checkpoint_every=job.checkpoint_every,
+        checkpoint=checkpoint if job.options.checkpoint_every else None,
+        checkpoint_every=job.options.checkpoint_every,
         resume=None if saved is None else saved["loop"],
     )
     common = {
@@ -517,7 +546,7 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
         "episodes": budget.episodes,
         "wall_s": round(time.perf_counter() - start, 3),
         "resumed_at_env_step": resumed_at,
-        "versions": _versions(),
+        "versions": package_versions(),
     }
     statuses = {}
     for i, ((run, seed), derived, reached) in enumerate(
@@ -530,6 +559,7 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
             "grid_point": run.grid_point,
             "algorithm": run.algorithm,
             "config": run.config,
+            "resolved_config": _resolved_config(job.algorithm, run.config),
             **common,
             "seed": seed,
             **derived._asdict(),
@@ -540,6 +570,13 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
     return statuses
 
 
+def _resolved_config(algorithm: str, config: dict) -> dict | None:
+    """Every field of a built-in algorithm's config, with its defaults (None: an outside agent)."""
+    if is_outside_agent(algorithm):
+        return None
+    return dataclasses.asdict(LearnerConfig.from_dict(config))
+
+
 def _load_checkpoint(job: Job) -> dict | None:
     """The job's last checkpoint, if checkpoints are on and it saved one for these members.
 
@@ -547,7 +584,7 @@ def _load_checkpoint(job: Job) -> dict | None:
     own file in the results folder, as trusted as the code that wrote it.
     """
     path = job.checkpoint_path
-    if not job.checkpoint_every or not path.exists():
+    if not job.options.checkpoint_every or not path.exists():
         return None
     saved = torch.load(path, weights_only=False)
     return saved if saved.get("members") == job.keys else None
@@ -605,13 +642,10 @@ def run_protocol(
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
-    record_wall_time: bool = False,
-    checkpoint_every: int = 0,
+    options: RunOptions = RunOptions(),
 ) -> dict[str, str]:
     """Run every unfinished job of ``protocol``; return {"<label>/seed-<s>": status}."""
-    results = run_protocols(
-        [protocol], out, jobs, executor, address, progress, record_wall_time, checkpoint_every
-    )
+    results = run_protocols([protocol], out, jobs, executor, address, progress, options)
     return results[protocol.name]
 
 
@@ -622,8 +656,8 @@ def run_protocols(
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
-    record_wall_time: bool = False,
-    checkpoint_every: int = 0,
+    options: RunOptions = RunOptions(),
+    command: str | None = None,
 ) -> dict[str, dict[str, str]]:
     """Run every unfinished job of several protocols on one pool, longest expected job first.
 
@@ -631,6 +665,8 @@ def run_protocols(
     a name or an ``out`` folder holds a different version of one (``ValueError``). Protocols
     with a ``tune`` section first run their tuning sweeps (all on one pool), then each tuned
     agent is evaluated at its chosen point (``eval_protocols.tuning``).
+
+    ``command`` (the command line) is appended to each protocol's ``commands.txt``.
 
     Returns:
         {protocol name: {"<label>/seed-<s>": status}} (tuning runs as ``tuning/<label>/...``),
@@ -642,7 +678,11 @@ def run_protocols(
         raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
     for protocol in protocols:
         write_protocol(protocol, out)
-    if checkpoint_every and executor == "ray":
+    if command is not None:  # what ran here, one line per invocation
+        for protocol in protocols:
+            with open(Path(out) / protocol.name / "commands.txt", "a") as f:
+                f.write(command + "\n")
+    if options.checkpoint_every and executor == "ray":
         raise ValueError(
             "--checkpoint-every needs the local executor: a Ray task's checkpoints would stay "
             "on its node"
@@ -651,11 +691,11 @@ def run_protocols(
         clean_stale_files(protocol, out)
         if protocol.tune:
             clean_stale_files(protocol.tuning(), out)
-    options = (out, jobs, executor, address, progress, record_wall_time, checkpoint_every)
+    how = (out, jobs, executor, address, progress, options)
     results: dict[str, dict[str, str]] = {name: {} for name in names}
     tuning = [p.tuning() for p in protocols if p.tune]
     if tuning:
-        for name, statuses in _run_jobs(tuning, *options).items():
+        for name, statuses in _run_jobs(tuning, *how).items():
             results[name].update({f"tuning/{key}": status for key, status in statuses.items()})
     evaluation = []
     for protocol in protocols:
@@ -663,7 +703,7 @@ def run_protocols(
             protocol = _chosen_evaluation(protocol, out, results[protocol.name])
         if protocol.agents:
             evaluation.append(protocol)
-    for name, statuses in _run_jobs(evaluation, *options).items():
+    for name, statuses in _run_jobs(evaluation, *how).items():
         results[name].update(statuses)
     return results
 
@@ -687,11 +727,10 @@ def _run_jobs(
     executor: str,
     address: str | None,
     progress: bool,
-    record_wall_time: bool,
-    checkpoint_every: int,
+    options: RunOptions,
 ) -> dict[str, dict[str, str]]:
     """Run every unfinished job of ``protocols`` on one pool, longest first; their statuses."""
-    todo = schedule(j for p in protocols for j in plan(p, out, record_wall_time, checkpoint_every))
+    todo = schedule(j for p in protocols for j in plan(p, out, options))
     phase = " tuning" if protocols and protocols[0].phase else ""
     names = [p.name for p in protocols]
     desc = (
@@ -709,6 +748,8 @@ def _run_jobs(
     finished = [0]
 
     def collect(job: Job, statuses: dict[str, str]) -> None:
+        if options.tensorboard is not None:
+            write_tensorboard(job, statuses, options.tensorboard)
         results[job.protocol.name].update(statuses)
         bar.update(len(statuses))
         finished[0] += len(statuses)
@@ -731,6 +772,35 @@ def _run_jobs(
         bar.close()
         episodes.close()
     return results
+
+
+def write_tensorboard(job: Job, statuses: dict[str, str], folder: Path) -> None:
+    """TensorBoard scalars of the job's finished runs, read from their files.
+
+    Each run gets ``folder/<protocol>/<label>/seed-<s>``: every training episode's return,
+    metric and length (``episode/``), the greedy episodes' (``greedy/``) and the training log
+    (``train/``), against env steps.
+    """
+    from ge_agents.run_log import ScalarWriter
+
+    for i, key in enumerate(job.keys):
+        if statuses.get(key) != "done":
+            continue
+        writer = ScalarWriter(Path(folder) / job.protocol.folder / key)
+        for row in _csv_rows(job.path(i, ".csv")):
+            values = {name: float(row[name]) for name in ("return", "metric", "length")}
+            prefix = "episode" if row["phase"] == "train" else "greedy"
+            writer.add(prefix, values, int(row["env_steps"]))
+        log = job.path(i, ".training.csv")
+        for row in _csv_rows(log) if log.exists() else []:
+            values = {name: float(value) for name, value in row.items() if value != ""}
+            writer.add("train", values, int(row["env_steps"]))
+        writer.close()
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
 
 
 class _BarQueue:

@@ -161,3 +161,47 @@ def test_progress_in_a_log_file_is_plain_lines_not_carriage_returns(write_protoc
     assert "\r" not in result.stderr
     lines = result.stderr.splitlines()
     assert lines[-1] == "tiny-chain runs: 6/6 finished" and len(lines) == 2  # 2 batches
+
+
+def test_a_sweep_records_its_commands_configs_agents_and_tensorboard_scalars(
+    write_protocol, tmp_path, capsys
+):
+    import csv
+    import json
+    from functools import partial
+
+    import gymnasium as gym
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from ge_agents import load_agent
+    from ge_agents.training import run_episode
+
+    path, out, board = write_protocol(), tmp_path / "out", tmp_path / "board"
+    argv = ["run", str(path), "--out", str(out), "--no-progress", "--save-agents"]
+    assert ge_eval([*argv, "--tensorboard", str(board), "--record-wall-time"]) == 0
+    assert ge_eval(argv) == 0  # a rerun adds its line
+    folder = out / "tiny-chain"
+    commands = (folder / "commands.txt").read_text().splitlines()
+    assert commands == [
+        "ge-eval " + " ".join([*argv, "--tensorboard", str(board), "--record-wall-time"]),
+        "ge-eval " + " ".join(argv),
+    ]
+    run = folder / "runs" / "ge"
+    summary = json.loads((run / "seed-1.json").read_text())
+    assert summary["config"] == {"hidden_sizes": [16], "learning_starts": 20}
+    assert summary["resolved_config"]["hidden_sizes"] == [16]
+    assert summary["resolved_config"]["batch_size"] == 64  # the defaults filled in
+    with open(run / "seed-1.training.csv", newline="") as f:
+        log = list(csv.DictReader(f))
+    assert all(float(row["env_steps_per_s"]) > 0 for row in log)
+    assert float(log[-1]["mean_abs_q"]) > 0
+    agent = load_agent(run / "seed-1.pt")
+    with open(run / "seed-1.csv", newline="") as f:
+        last_greedy = [row for row in csv.DictReader(f) if row["phase"] == "eval"][-1]
+    env = gym.make("ChainMDP-v0", n=5)
+    greedy, _, _ = run_episode(partial(agent.act, explore=False), env, 0)
+    assert greedy == pytest.approx(float(last_greedy["return"]))  # the chain is deterministic
+    events = EventAccumulator(str(board / "tiny-chain" / "ge" / "seed-1")).Reload()
+    assert {"episode/metric", "greedy/return", "train/loss", "train/mean_abs_q"} <= set(
+        events.Tags()["scalars"]
+    )

@@ -7,7 +7,7 @@ import pytest
 from eval_protocols import spec
 from eval_protocols.cli import main
 from eval_protocols.results import RESULT_COLUMNS
-from eval_protocols.runner import plan, run_protocol
+from eval_protocols.runner import RunOptions, plan, run_protocol
 from tests.eval_protocols.conftest import TINY
 
 
@@ -206,6 +206,8 @@ def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
 
     import ray
 
+    from ge_agents import load_agent
+
     ray.shutdown()  # an earlier test's in-process cluster; `ray stop` below ends all of them
     elsewhere, driver = tmp_path / "elsewhere", tmp_path / "driver"
     elsewhere.mkdir()
@@ -219,12 +221,18 @@ def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
     try:
         command = [sys.executable, "-m", "eval_protocols.cli", "run", str(tiny), "--out", "relout"]
         command += ["--executor", "ray", "--address", f"127.0.0.1:{port}", "--no-progress"]
+        command += ["--save-agents"]
         env = {**os.environ, "RAY_ADDRESS": ""}
         first = subprocess.run(command, cwd=driver, capture_output=True, text=True, env=env)
         assert first.returncode == 0, first.stderr
         run(tiny, tmp_path / "local", jobs=1)
         home = all_files(driver / "relout")
         local = all_files(tmp_path / "local")
+        assert home.pop("tiny-chain/commands.txt").decode().count("\n") == 1
+        agents = {k.removesuffix(".pt") for k in home if k.endswith(".pt")}  # bytes, sent home
+        assert agents == {k.removesuffix(".json") for k in home if k.endswith(".json")}
+        assert all(load_agent(driver / "relout" / f"{k}.pt").seeds for k in agents)
+        home = {k: v for k, v in home.items() if not k.endswith(".pt")}
         assert home.keys() == local.keys()
         assert {k: v for k, v in home.items() if k.endswith(".csv")} == {
             k: v for k, v in local.items() if k.endswith(".csv")
@@ -232,7 +240,9 @@ def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
         assert not list(elsewhere.rglob("seed-*"))  # nothing left in the workers' folder
         again = subprocess.run(command, cwd=driver, capture_output=True, text=True, env=env)
         assert again.returncode == 0 and again.stdout.startswith("0 runs done"), again.stdout
-        assert all_files(driver / "relout") == home
+        after = all_files(driver / "relout")
+        assert after.pop("tiny-chain/commands.txt").decode().count("\n") == 2  # one per command
+        assert {k: v for k, v in after.items() if not k.endswith(".pt")} == home
     finally:
         subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
 
@@ -264,7 +274,7 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path), "--out", str(out)]
     command += ["--jobs", "1", "--checkpoint-every", "1", "--no-progress"]
     process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
-    (job,) = plan(spec.load(str(path)), out, checkpoint_every=1)
+    (job,) = plan(spec.load(str(path)), out, RunOptions(checkpoint_every=1))
     seen, deadline = set(), time.monotonic() + 120
     while len(seen) < 2 and time.monotonic() < deadline and process.poll() is None:
         try:
