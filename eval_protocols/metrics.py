@@ -2,12 +2,19 @@
 
 Aggregates across runs follow rliable (Agarwal et al. 2021): scores are arranged as a matrix of
 size (num_runs x num_tasks) per agent, and interval estimates are stratified bootstrap CIs.
+``score_matrices`` builds those matrices from results folders (or their DataFrames), the one
+function here that reads files.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -120,24 +127,29 @@ def final_scores(values: np.ndarray, window: int) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)[:, -window:].mean(axis=1)
 
 
-def _rliable_estimates(scores, func, reps: int, seed: int):
-    """Rliable's stratified bootstrap, reproducible.
+@contextlib.contextmanager
+def _seeded_global_rng(seed: int) -> Iterator[None]:
+    """Seed numpy's global RNG for the block and restore its state after it.
 
     rliable 1.2 draws its resampling indices from numpy's global RNG
-    (``StratifiedBootstrap.update_indices``), whatever ``random_state`` says, so the global
-    state is seeded for the call and restored after it.
+    (``StratifiedBootstrap.update_indices``), whatever ``random_state`` says.
     """
-    from rliable import library as rly
-
     saved = np.random.get_state()
     try:
         np.random.seed(seed)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-            state = np.random.RandomState(seed)
-            return rly.get_interval_estimates(scores, func, reps=reps, random_state=state)
+        yield
     finally:
         np.random.set_state(saved)
+
+
+def _rliable_estimates(scores, func, reps: int, seed: int):
+    """Rliable's stratified bootstrap, reproducible."""
+    from rliable import library as rly
+
+    with _seeded_global_rng(seed), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        state = np.random.RandomState(seed)
+        return rly.get_interval_estimates(scores, func, reps=reps, random_state=state)
 
 
 def aggregate_scores(
@@ -203,3 +215,253 @@ def probability_of_improvement(
     )
     low, high = np.ravel(intervals["pair"])
     return float(np.ravel(points["pair"])[0]), float(low), float(high)
+
+
+def performance_profiles(
+    score_matrices: Mapping[str, np.ndarray], taus: np.ndarray, reps: int = 2000, seed: int = 0
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Score distributions with stratified bootstrap 95% CIs (rliable's performance profiles).
+
+    Args:
+        score_matrices: {agent: matrix of size (num_runs x num_tasks)}.
+        taus: shape (K,), the thresholds.
+        reps: bootstrap resamples.
+        seed: seed of the resampling.
+
+    Returns:
+        ({agent: shape (K,), the fraction of runs (of all tasks) scoring above each tau},
+        {agent: shape (2, K), the lower and upper bounds of its 95% CI}).
+    """
+    from rliable import library as rly
+
+    with _seeded_global_rng(seed):
+        return rly.create_performance_profile(
+            dict(score_matrices), np.asarray(taus, dtype=np.float64), reps=reps
+        )
+
+
+# Min-max bounds of the paper's metric per task for ``score_matrices(..., normalize=True)``:
+# the metric's floor maps to 0, its ceiling to 1. ``T`` is the task's time limit (its
+# registration's, or ``max_episode_steps`` in the protocol's env kwargs).
+# - ChainMDP-v0, the return: [0, 11]; 0 reaches neither end, 11 is the optimal return (n - 2
+#   moves right, then 11 steps in sN, whatever n); always moving left returns (n + 8) / 1000.
+# - SparseCartPole-v0 and the sparse pendulums, the episode length: [0, T]; T keeps the pole up
+#   for the whole time limit (500 on CartPole, 1000 on the pendulums).
+# - SparseMountainCar-v0, goal reached: [0, 1].
+# - SparseAcrobot-v0, minus the length: [-T, 0] (-500, the time limit without reaching the line,
+#   maps to 0; the normalised score is 1 - length / T, so no episode reaches 1).
+# Other tasks (the dense pendulums' return, the bandit) have no default: pass bounds.
+NORMALIZATION_BOUNDS: dict[str, Callable[[int], tuple[float, float]]] = {
+    "ChainMDP-v0": lambda limit: (0.0, 11.0),
+    "SparseCartPole-v0": lambda limit: (0.0, float(limit)),
+    "SparseInvertedPendulum-v0": lambda limit: (0.0, float(limit)),
+    "SparseInvertedDoublePendulum-v0": lambda limit: (0.0, float(limit)),
+    "SparseMountainCar-v0": lambda limit: (0.0, 1.0),
+    "SparseAcrobot-v0": lambda limit: (-float(limit), 0.0),
+}
+_TIME_LIMITED = {
+    "SparseCartPole-v0",
+    "SparseInvertedPendulum-v0",
+    "SparseInvertedDoublePendulum-v0",
+    "SparseAcrobot-v0",
+}
+
+
+def normalization_bounds(
+    env_id: str, env_kwargs: Mapping[str, Any] | None = None
+) -> tuple[float, float] | None:
+    """The default (low, high) of a task's paper metric (``NORMALIZATION_BOUNDS``), or None.
+
+    Args:
+        env_id: the registered ID, e.g. ``"SparseAcrobot-v0"``.
+        env_kwargs: the protocol's env kwargs; ``max_episode_steps`` there sets the time limit.
+
+    Example:
+        >>> normalization_bounds("SparseAcrobot-v0", {"max_episode_steps": 60})
+        (-60.0, 0.0)
+    """
+    name = env_id.split(":")[-1]
+    if name not in NORMALIZATION_BOUNDS:
+        return None
+    limit = 0
+    if name in _TIME_LIMITED:
+        from eval_protocols.runner import horizon
+
+        limit = horizon(env_id, dict(env_kwargs or {}))
+    return NORMALIZATION_BOUNDS[name](limit)
+
+
+def min_max_normalize(scores: np.ndarray, low: float, high: float) -> np.ndarray:
+    """``(scores - low) / (high - low)``, any shape; ``high`` must exceed ``low``."""
+    if not high > low:
+        raise ValueError(f"normalisation bounds must have high > low, got ({low}, {high})")
+    return (np.asarray(scores, dtype=np.float64) - low) / (high - low)
+
+
+@dataclass
+class _Task:
+    """One task's final scores: {agent: shape (runs,)}, in seed order."""
+
+    name: str
+    env_id: str | None
+    env_kwargs: dict[str, Any]
+    scores: dict[str, np.ndarray]
+
+
+def _results_folders(path: Path) -> list[Path]:
+    """A protocol's results folder, or the protocol folders of an ``--out`` folder, sorted."""
+    if (path / "protocol.yaml").is_file() or (path / "runs").is_dir():
+        return [path]
+    folders = sorted(p.parent for p in path.glob("*/protocol.yaml"))
+    if not folders:
+        raise FileNotFoundError(
+            f"{path}: not a results folder (no protocol.yaml or runs/) and no "
+            "<protocol>/protocol.yaml under it"
+        )
+    return folders
+
+
+def _final_by_agent(frame, window: int) -> dict[str, np.ndarray]:
+    """Each agent's final windowed training metric per run, runs in seed order."""
+    train = frame[frame["phase"] == "train"] if "phase" in frame.columns else frame
+    return {
+        str(agent): np.array(
+            [
+                final_scores(run.sort_values("episode")["metric"].to_numpy()[None, :], window)[0]
+                for _, run in rows.groupby("seed", sort=True)
+            ]
+        )
+        for agent, rows in train.groupby("agent", sort=True)
+    }
+
+
+def _frame_task(frame, window: int | None, index: int, name: str | None = None) -> _Task:
+    if window is None:
+        raise ValueError(f"task {index}: a DataFrame has no protocol, so pass window=")
+    if name is None:
+        names = frame["protocol"].unique() if "protocol" in frame.columns else []
+        name = str(names[0]) if len(names) == 1 else f"task {index}"
+    env_ids = frame["env_id"].unique() if "env_id" in frame.columns else []
+    env_id = str(env_ids[0]) if len(env_ids) == 1 else None
+    return _Task(name, env_id, {}, _final_by_agent(frame, window))
+
+
+def _folder_task(folder: Path, window: int | None, index: int) -> _Task:
+    from eval_protocols.results import load_results
+
+    frame = load_results(folder)
+    if not (folder / "protocol.yaml").is_file():
+        if window is None:
+            raise ValueError(f"{folder}: no protocol.yaml, so pass window=")
+        return _frame_task(frame, window, index, name=folder.name)
+    from eval_protocols import spec
+
+    protocol = spec.load(str(folder / "protocol.yaml"))
+    scores = _final_by_agent(frame, protocol.metrics.window if window is None else window)
+    return _Task(protocol.name, protocol.env_id, dict(protocol.env_kwargs), scores)
+
+
+def _tasks(results, window: int | None) -> list[_Task]:
+    import pandas as pd
+
+    if isinstance(results, (str, os.PathLike, pd.DataFrame)):
+        results = [results]
+    items: list = []
+    for item in results:
+        items += _results_folders(Path(item)) if isinstance(item, (str, os.PathLike)) else [item]
+    return [
+        _folder_task(item, window, i) if isinstance(item, Path) else _frame_task(item, window, i)
+        for i, item in enumerate(items)
+    ]
+
+
+def _check_runs(tasks: list[_Task], same_runs: bool) -> list[str]:
+    """The agents, sorted; one line naming the agent and task when a matrix would be ragged."""
+    agents = sorted({agent for task in tasks for agent in task.scores})
+    for agent in agents:
+        present = [task for task in tasks if agent in task.scores]
+        for task in tasks:
+            if agent not in task.scores:
+                others = ", ".join(repr(t.name) for t in present)
+                raise ValueError(
+                    f"agent {agent!r} has no runs on task {task.name!r} (it has runs on "
+                    f"{others}); every agent needs runs on every task"
+                )
+        first = present[0]
+        for task in present[1:]:
+            n, m = len(first.scores[agent]), len(task.scores[agent])
+            if n != m:
+                raise ValueError(
+                    f"agent {agent!r} has {n} runs on task {first.name!r} but {m} on task "
+                    f"{task.name!r}; an agent needs the same number of runs on every task"
+                )
+    if same_runs:
+        for task in tasks:
+            counts = {agent: len(scores) for agent, scores in task.scores.items()}
+            low, high = min(counts, key=counts.get), max(counts, key=counts.get)
+            if counts[low] != counts[high]:
+                raise ValueError(
+                    f"task {task.name!r}: agent {high!r} has {counts[high]} runs but agent "
+                    f"{low!r} has {counts[low]}; same_runs=True needs equal counts"
+                )
+    return agents
+
+
+def _task_bounds(task: _Task, normalize) -> tuple[float, float]:
+    if isinstance(normalize, Mapping):
+        for key in (task.name, task.env_id):
+            if key is not None and key in normalize:
+                low, high = normalize[key]
+                return float(low), float(high)
+    bounds = None if task.env_id is None else normalization_bounds(task.env_id, task.env_kwargs)
+    if bounds is None:
+        raise ValueError(
+            f"task {task.name!r} (env {task.env_id}): no default normalisation bounds; pass "
+            f"normalize={{{task.name!r}: (low, high)}}"
+        )
+    return bounds
+
+
+def score_matrices(
+    results,
+    window: int | None = None,
+    *,
+    normalize: bool | Mapping[str, tuple[float, float]] = False,
+    same_runs: bool = False,
+) -> dict[str, np.ndarray]:
+    """The (num_runs x num_tasks) matrices rliable expects: final windowed training metric.
+
+    Args:
+        results: the tasks, one column each, in order: a results folder ``OUT/<protocol>``
+            (str or Path), an ``OUT`` folder (each ``OUT/<protocol>`` in it, sorted by name),
+            a results DataFrame (one task's rows, as ``load_results`` gives them), or a
+            sequence of these.
+        window: episodes in the final window; by default each folder's ``metrics.window``
+            (required for a DataFrame).
+        normalize: False for the raw metric; True to min-max normalise each task with
+            ``NORMALIZATION_BOUNDS`` (``(x - low) / (high - low)``); or {task: (low, high)},
+            a task named by its protocol name or env ID, the others taking the defaults. A
+            DataFrame has no env kwargs, so a time-limited task takes its registered limit.
+        same_runs: also require every agent to have as many runs as every other on each task
+            (to pair runs by seed order).
+
+    Returns:
+        {agent: matrix of size (num_runs x num_tasks)}, agents sorted, runs in seed order.
+
+    Raises:
+        ValueError: one line naming the agent and task when an agent has no runs on a task or
+            a different number of runs on two tasks (or, with ``same_runs``, than another agent).
+        FileNotFoundError: a folder without results.
+    """
+    tasks = _tasks(results, window)
+    agents = _check_runs(tasks, same_runs)
+    if normalize is True or isinstance(normalize, Mapping):
+        for task in tasks:
+            low, high = _task_bounds(task, normalize)
+            if not high > low:
+                raise ValueError(
+                    f"task {task.name!r}: normalisation bounds must have high > low, "
+                    f"got ({low}, {high})"
+                )
+            task.scores = {a: min_max_normalize(s, low, high) for a, s in task.scores.items()}
+    return {agent: np.stack([task.scores[agent] for task in tasks], axis=1) for agent in agents}

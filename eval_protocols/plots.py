@@ -1,7 +1,8 @@
 """The paper's figures from result DataFrames (seaborn style, Agg backend, PNG + PDF).
 
-Every plot function takes a DataFrame and ``ax=None`` and returns the Axes; colours come from one
-palette keyed by agent label, so every figure agrees.
+Every plot function takes a DataFrame (rliable's figures: score matrices) and ``ax=None`` and
+returns the Axes (``interval_estimates``, whose panels rliable lays out, returns the Figure);
+colours come from one palette keyed by agent label, so every figure agrees.
 """
 
 from __future__ import annotations
@@ -18,8 +19,12 @@ import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 
 from eval_protocols.metrics import (  # noqa: E402
+    aggregate_scores,
     final_scores,
     mean_with_ci,
+    normalization_bounds,
+    performance_profiles,
+    score_matrices,
     state_visit_frequency,
     windowed_return,
 )
@@ -37,6 +42,16 @@ ALGORITHM_COLOURS = {
     "ddpg-noisynet": 1,
     "ddpg": 2,
 }
+# Bootstrap resamples of rliable's figures (rliable's own default is 50000 for interval
+# estimates): 2000 keep `ge-eval plot` within seconds per figure.
+BOOTSTRAP_REPS = 2000
+# rliable's interval-estimate panels, in its order: (aggregate_scores key, title).
+INTERVAL_METRICS = (
+    ("median", "Median"),
+    ("iqm", "IQM"),
+    ("mean", "Mean"),
+    ("optimality_gap", "Optimality Gap"),
+)
 METRIC_KIND_LABELS = {
     "length": "episode length",
     "goal_reached": "goal reached",
@@ -190,6 +205,79 @@ def _mean_ci(values: np.ndarray) -> tuple[float, float, float]:
     return float(mean[0]), float(low[0]), float(high[0])
 
 
+def interval_estimates(
+    matrices: dict[str, np.ndarray],
+    normalized: bool,
+    xlabel: str,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
+):
+    """Rliable's interval-estimate figure: median, IQM, mean and optimality gap of each agent.
+
+    ``matrices`` is {agent: (num_runs x num_tasks)}, as ``score_matrices`` gives it; each bar is
+    a stratified bootstrap 95% CI, each tick the point estimate. Without ``normalized`` scores
+    the optimality gap (the shortfall from 1) means nothing and is left out. Returns the Figure.
+    """
+    from rliable import plot_utils
+
+    agents = sorted(matrices)
+    row_height = max(0.6, 2.4 / len(agents))
+    height = row_height * len(agents)
+    aggregates = aggregate_scores(matrices, reps=reps, seed=seed)
+    shown = [m for m in INTERVAL_METRICS if normalized or m[0] != "optimality_gap"]
+    points = {a: np.array([aggregates[a][key][0] for key, _ in shown]) for a in agents}
+    intervals = {
+        a: np.array([[aggregates[a][key][k] for key, _ in shown] for k in (1, 2)]) for a in agents
+    }
+    fig, _ = plot_utils.plot_interval_estimates(
+        points,
+        intervals,
+        metric_names=[title for _, title in shown],
+        algorithms=agents,
+        colors=palette(agents),
+        xlabel=xlabel,
+        row_height=row_height,
+        subfigure_width=3.4,
+        xlabel_y_coordinate=-0.7 / height,  # inches below the axes, past the tick labels
+    )
+    for ax in fig.axes:
+        ax.grid(False, axis="y")
+    return fig
+
+
+def performance_profile(
+    matrices: dict[str, np.ndarray],
+    taus: np.ndarray,
+    xlabel: str,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
+    ax=None,
+):
+    """Rliable's performance profile: the fraction of runs scoring above each tau, per agent.
+
+    ``matrices`` is {agent: (num_runs x num_tasks)}; one line per agent with its stratified
+    bootstrap 95% CI band.
+    """
+    from rliable import plot_utils
+
+    ax = ax or plt.gca()
+    agents = sorted(matrices)
+    profiles, cis = performance_profiles({a: matrices[a] for a in agents}, taus, reps, seed)
+    plot_utils.plot_performance_profiles(
+        profiles,
+        taus,
+        performance_profile_cis=cis,
+        colors=palette(agents),
+        xlabel=xlabel,
+        ylabel=r"fraction of runs with score $> \tau$",
+        labelsize="large",
+        ticklabelsize="large",
+        ax=ax,
+    )
+    ax.legend(frameon=False)
+    return ax
+
+
 def save(fig, path: Path) -> list[Path]:
     """Write ``fig`` as PNG and PDF next to each other; return both paths."""
     paths = [path.with_suffix(".png"), path.with_suffix(".pdf")]
@@ -231,7 +319,47 @@ def plot_folder(folder: Path, protocol) -> list[Path]:
         written += save(fig, folder / "trajectories")
     for label, axes_values in protocol.grid.items():
         written += _sensitivity_figure(folder, protocol, frame, label, list(axes_values))
+    written += _rliable_figures(folder, protocol, frame)
     return written
+
+
+def _rliable_figures(folder: Path, protocol, frame: pd.DataFrame) -> list[Path]:
+    """Rliable's interval estimates and performance profile of the final windowed metric.
+
+    Normalised with the task's default bounds where it has them (else raw, without the
+    optimality gap); agents with fewer than 2 runs are left out, and nothing is drawn if no
+    agent has 2.
+    """
+    bounds = normalization_bounds(protocol.env_id, protocol.env_kwargs)
+    normalize = {protocol.name: bounds, protocol.env_id: bounds} if bounds is not None else False
+    train = frame[frame["phase"] == "train"]
+    window = protocol.metrics.window
+    matrices = score_matrices([train], window, normalize=normalize)
+    matrices = {agent: m for agent, m in matrices.items() if len(m) >= 2}
+    if not matrices:
+        return []
+    final = f"final {metric_label(protocol.env_id, window)}"
+    if bounds is not None:
+        final = f"normalised {final}, [{bounds[0]:g}, {bounds[1]:g}] -> [0, 1]"
+    runs = sorted({len(m) for m in matrices.values()})
+    counts = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
+    title = (
+        f"{protocol.description or protocol.name}: {counts} runs per agent, "
+        "stratified bootstrap 95% CIs"
+    )
+    fig = interval_estimates(matrices, bounds is not None, final)
+    fig.suptitle(title, y=1 + 0.6 / fig.get_figheight(), fontsize="x-large")
+    written = save(fig, folder / "interval-estimates")
+    scores = np.concatenate([m.ravel() for m in matrices.values()])
+    low, high = scores.min(), scores.max()
+    if bounds is not None:
+        low, high = min(low, 0.0), max(high, 1.0)
+    if low == high:
+        low, high = low - 0.5, high + 0.5
+    fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+    performance_profile(matrices, np.linspace(low, high, 101), f"{final} " + r"($\tau$)", ax=ax)
+    ax.set_title(title, fontsize="medium")
+    return written + save(fig, folder / "performance-profile")
 
 
 def _sensitivity_figure(folder: Path, protocol, frame: pd.DataFrame, label: str, axes) -> list:

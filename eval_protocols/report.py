@@ -7,7 +7,6 @@ already solves the chain (lucky starts).
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,25 +19,9 @@ from eval_protocols.metrics import (
     final_scores,
     mean_with_ci,
     probability_of_improvement,
+    score_matrices,
 )
 from eval_protocols.results import load_results
-
-
-def score_matrices(frames: Sequence[pd.DataFrame], window: int) -> dict[str, np.ndarray]:
-    """The (num_runs x num_tasks) matrices rliable expects: final windowed training metric.
-
-    Each frame is one task's results (one protocol); runs are matched by seed order, so every
-    agent needs the same number of runs on every task.
-    """
-    matrices: dict[str, list[np.ndarray]] = {}
-    for frame in frames:
-        train = frame[frame["phase"] == "train"]
-        for agent, rows in train.groupby("agent", sort=True):
-            per_seed = [
-                run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")
-            ]
-            matrices.setdefault(agent, []).append(final_scores(np.stack(per_seed), window))
-    return {agent: np.stack(columns, axis=1) for agent, columns in matrices.items()}
 
 
 def _summaries(folder: Path) -> dict[tuple[str, int], dict]:

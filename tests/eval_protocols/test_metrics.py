@@ -14,6 +14,7 @@ from eval_protocols.metrics import (
     visit_trajectories,
     windowed_return,
 )
+from eval_protocols.metrics import score_matrices as metrics_score_matrices
 from eval_protocols.report import score_matrices
 
 
@@ -113,5 +114,7 @@ def test_score_matrices_export_runs_by_tasks():
                 )
         return pd.DataFrame(rows)
 
-    matrices = score_matrices([task([[0, 2], [4, 6]]), task([[1, 1], [3, 5]])], window=1)
-    np.testing.assert_array_equal(matrices["ge"], [[2, 1], [6, 5]])
+    frames = [task([[0, 2], [4, 6]]), task([[1, 1], [3, 5]])]
+    for build in (score_matrices, metrics_score_matrices):  # report's, and the folder-aware one
+        matrices = build(frames, window=1)
+        np.testing.assert_array_equal(matrices["ge"], [[2, 1], [6, 5]])

@@ -23,8 +23,15 @@ def bands(ax):
 def test_ge_eval_plot_writes_png_and_pdf_for_each_figure(chain_results, capsys):
     assert main(["plot", str(chain_results)]) == 0
     printed = capsys.readouterr().out.split()
-    assert sorted(p.rsplit("/", 1)[1] for p in printed) == ["curves.pdf", "curves.png"]
-    for name in ("curves.png", "curves.pdf"):
+    assert sorted(p.rsplit("/", 1)[1] for p in printed) == [
+        "curves.pdf",
+        "curves.png",
+        "interval-estimates.pdf",  # rliable's, as the quick scale has 2 runs per agent
+        "interval-estimates.png",
+        "performance-profile.pdf",
+        "performance-profile.png",
+    ]
+    for name in ("curves.png", "curves.pdf", "interval-estimates.png", "performance-profile.png"):
         assert (chain_results / name).stat().st_size > 1000
 
 
@@ -142,6 +149,10 @@ def test_visits_protocol_plots_figure_2d(tmp_path):
     assert sorted(p.name for p in written) == [
         "curves.pdf",
         "curves.png",
+        "interval-estimates.pdf",
+        "interval-estimates.png",
+        "performance-profile.pdf",
+        "performance-profile.png",
         "visits.pdf",
         "visits.png",
     ]
