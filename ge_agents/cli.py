@@ -5,9 +5,9 @@
 
 Writes ``DIR/run.json`` (the command, the resolved config, the versions) before training, and
 per seed ``DIR/seed-<s>.csv`` (the results schema, ``ge_agents.training.RESULT_COLUMNS``),
-``DIR/seed-<s>.training.csv`` (the training log, a row per 20 episodes and one at the end) and ``DIR/seed-<s>.pt``
-(the agent when it finished; ``ge_agents.load_agent`` rebuilds it). Prints one summary line
-per seed. Bad arguments exit with status 2 and one line naming the problem.
+``DIR/seed-<s>.training.csv`` (the training log, a row per 20 episodes and one at the end)
+and ``DIR/seed-<s>.pt`` (the agent when it finished; ``ge_agents.load_agent`` rebuilds it).
+Prints one summary line per seed. Bad arguments exit with status 2 and one line naming the problem.
 """
 
 from __future__ import annotations
