@@ -13,10 +13,10 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/ge-eval run fig2b-chain-n50 --scale quick --out results --jobs 2
-	$(BIN)/ge-eval plot results/fig2b-chain-n50
-	$(BIN)/ge-eval report results/fig2b-chain-n50
-	@echo "figure: results/fig2b-chain-n50/curves.png (and .pdf)"
+	$(BIN)/ge-eval run demo-chain-n100 --out results --jobs 2
+	$(BIN)/ge-eval plot results/demo-chain-n100
+	$(BIN)/ge-eval report results/demo-chain-n100
+	@echo "figure: results/demo-chain-n100/curves.png (and .pdf)"
 
 envs: $(STAMP)
 	$(BIN)/python -m ge_envs.demo

@@ -28,6 +28,7 @@ def test_the_paper_figures_are_all_shipped():
         "categorical-sparse-acrobot",
         "categorical-sparse-cartpole",
         "categorical-sparse-mountaincar",
+        "demo-chain-n100",
         "fig2a-chain-n10",
         "fig2b-chain-n50",
         "fig2c-chain-n100",
