@@ -1,18 +1,25 @@
 """The paper's figures from result DataFrames (seaborn style, Agg backend, PNG + PDF).
 
-Every plot function takes a DataFrame (rliable's figures: score matrices) and ``ax=None`` and
-returns the Axes (``interval_estimates``, whose panels rliable lays out, returns the Figure);
-colours come from one palette keyed by agent label, so every figure agrees.
+Every panel function takes a DataFrame (rliable's figures: score matrices), ``ax=None`` and
+``colours=None`` ({agent: colour}; ``sensitivity``, whose lines are grid values, a colour map)
+and returns the Axes (``interval_estimates``, whose panels rliable lays out, returns the
+Figure); it draws no legend. The figure functions (``curves_figure``, ..., ``folder_figures``)
+lay the panels out and add the figure's one legend, right of the axes, and its caption line,
+below them, saying what the bands are and over how many seeds. Colours come from one palette
+keyed by agent label, so every figure agrees. Iterations are numbered as the CSVs'
+``iteration`` column: from 0.
 """
 
 from __future__ import annotations
 
+import colorsys
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 
+import matplotlib.colors  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -30,18 +37,36 @@ from eval_protocols.metrics import (  # noqa: E402
 )
 from ge_envs.metrics import PAPER_METRICS  # noqa: E402
 
-# Each DDPG variant shares the colour of the value learner its critic is.
+# Each built-in algorithm's colour in every figure: distinct hues of the colorblind-safe
+# Okabe-Ito set (seaborn's "colorblind"), brown and black for the categorical learners. Each DDPG
+# variant shares the colour of the value learner its critic is: no protocol holds both (DDPG
+# acts in a Box, the value learners in a discrete space).
 ALGORITHM_COLOURS = {
-    "ge": 0,
-    "noisynet": 1,
-    "dqn": 2,
-    "bdqn": 3,
-    "ge-categorical": 4,
-    "c51": 5,
-    "ddpg-ge": 0,
-    "ddpg-noisynet": 1,
-    "ddpg": 2,
+    "ge": "#0173b2",  # blue
+    "noisynet": "#de8f05",  # orange
+    "dqn": "#029e73",  # bluish green
+    "bdqn": "#cc78bc",  # reddish purple
+    "c51": "#8c564b",  # brown
+    "ge-categorical": "#000000",  # black
+    "ddpg-ge": "#0173b2",
+    "ddpg-noisynet": "#de8f05",
+    "ddpg": "#029e73",
 }
+# Other labels take, in sorted order, the first of these at least MIN_COLOUR_DISTANCE (CIELAB
+# delta E) from the white background and from every colour already taken: the rest of the
+# colorblind set, then tab10's.
+SPARE_COLOURS = (
+    "#56b4e9",
+    "#d55e00",
+    "#949494",
+    "#ece133",
+    "#ca9161",
+    "#fbafe4",
+    *(matplotlib.colors.to_hex(c) for c in plt.get_cmap("tab10").colors),
+)
+MIN_COLOUR_DISTANCE = 40.0
+# The lightness of a grid agent's points (HLS), darkest first.
+SHADE_LIGHTNESS = (0.18, 0.72)
 # Bootstrap resamples of rliable's figures (rliable's own default is 50000 for interval
 # estimates): 2000 keep `ge-eval plot` within seconds per figure.
 BOOTSTRAP_REPS = 2000
@@ -57,71 +82,208 @@ METRIC_KIND_LABELS = {
     "goal_reached": "goal reached",
     "minus_length": "minus episode length",
 }
+# The colour maps of a sensitivity figure's panels: one per panel, so its one legend is plain.
+SENSITIVITY_CMAPS = ("crest", "flare")
+
+
+def colour_distance(first, second) -> float:
+    """CIELAB delta E (CIE76) between two matplotlib colours: 0 alike, about 2.3 just noticeable.
+
+    >>> round(colour_distance("white", "black"))
+    100
+    """
+    return float(np.linalg.norm(_lab(first) - _lab(second)))
+
+
+def _lab(colour) -> np.ndarray:
+    rgb = np.array(matplotlib.colors.to_rgb(colour))
+    linear = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    to_xyz = np.array(
+        [[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]]
+    )
+    xyz = to_xyz @ linear / np.array([0.95047, 1.0, 1.08883])  # D65 white
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.array([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
 
 
 def palette(labels) -> dict[str, tuple]:
-    """One colour per agent label.
+    """One RGB colour per agent label.
 
-    A built-in algorithm's label keeps its colour in every figure; other labels take the next
-    colours in sorted order. The grid points of one label (``ge__rho=-1.0``, ...) are shades of
-    its colour, darkest first.
+    A built-in algorithm's label has its colour of ``ALGORITHM_COLOURS`` in every figure; other
+    labels take, in sorted order, the first spare colour clearly apart from those already taken
+    (so pass every label of a results folder to keep an outside label's colour in all its
+    figures). The grid points of one label (``ge__rho=-1.0``, ...) are shades of its colour,
+    darkest first (a lone point, or the label itself, has the colour).
+
+    >>> colours = palette(["noisynet", "bdqn", "ge"])
+    >>> [matplotlib.colors.to_hex(colours[a]) for a in ("ge", "noisynet", "bdqn")]
+    ['#0173b2', '#de8f05', '#cc78bc']
     """
-    colours = sns.color_palette("colorblind", 10)
     points: dict[str, list[str]] = {}
     for label in sorted(labels):
         points.setdefault(label.split("__")[0], []).append(label)
-    mapping, spare = {}, iter(range(len(ALGORITHM_COLOURS), 1000))
+    bases = {b: ALGORITHM_COLOURS[b] for b in points if b in ALGORITHM_COLOURS}
+    for base in points:
+        bases.setdefault(base, _spare_colour(list(bases.values())))
+    mapping = {}
     for base, members in points.items():
-        index = ALGORITHM_COLOURS.get(base)
-        colour = colours[(next(spare) if index is None else index) % len(colours)]
-        shades = sns.dark_palette(colour, len(members) + 1, reverse=True)[: len(members)]
-        mapping.update(zip(members, [colour] if len(members) == 1 else shades, strict=True))
+        colour = matplotlib.colors.to_rgb(bases[base])
+        grid = [m for m in members if m != base]
+        if base in members:
+            mapping[base] = colour
+        elif len(grid) == 1:
+            mapping[grid[0]] = colour
+            grid = []
+        if grid:
+            hue, _, saturation = colorsys.rgb_to_hls(*colour)
+            for member, lightness in zip(
+                grid, np.linspace(*SHADE_LIGHTNESS, len(grid)), strict=True
+            ):
+                shade = colorsys.hls_to_rgb(hue, float(lightness), saturation)
+                mapping[member] = tuple(float(c) for c in shade)
     return mapping
 
 
+def _spare_colour(taken: list[str]) -> str:
+    """The first spare colour clearly apart from ``taken`` and white, else the farthest."""
+    free = [c for c in SPARE_COLOURS if c not in taken] or list(SPARE_COLOURS)
+
+    def gap(colour: str) -> float:
+        return min(colour_distance(colour, t) for t in [*taken, "#ffffff"])
+
+    clear = [c for c in free if gap(c) >= MIN_COLOUR_DISTANCE]
+    return clear[0] if clear else max(free, key=gap)
+
+
+def seed_note(counts: dict[str, int], unit: str = "seed") -> str:
+    """How many seeds (``unit``) each agent's band or bar rests on, for a caption.
+
+    >>> seed_note({"ge": 5, "dqn": 5})
+    '5 seeds'
+    >>> seed_note({"ge": 5, "dqn": 3})
+    '3-5 seeds per agent (dqn 3, ge 5)'
+    """
+    values = sorted(set(counts.values()))
+    if len(values) == 1:
+        return f"{values[0]} {unit}{'' if values[0] == 1 else 's'}"
+    each = ", ".join(f"{agent} {n}" for agent, n in sorted(counts.items()))
+    return f"{values[0]}-{values[-1]} {unit}s per agent ({each})"
+
+
+def figure_legend(fig, **kwargs):
+    """The figure's one legend, right of its axes: every labelled artist, once per label.
+
+    A column per 12 entries; None where nothing is labelled.
+    """
+    entries: dict[str, object] = {}
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label and not label.startswith("_"):
+                entries.setdefault(label, handle)
+    if not entries:
+        return None
+    return fig.legend(
+        list(entries.values()),
+        list(entries),
+        loc="outside right center",
+        ncol=-(-len(entries) // 12),
+        frameon=False,
+        **kwargs,
+    )
+
+
+def caption(fig, text: str, y: float | None = None):
+    """A caption line (``gid`` "caption") centred below the figure's axes and legend.
+
+    With ``y`` (figure coordinates; for figures without a layout engine, such as rliable's),
+    a plain text hanging from there; without, the figure's ``supxlabel``, which constrained
+    layout makes room for.
+    """
+    if y is None:
+        text = fig.supxlabel(text, fontsize="small")
+    else:
+        text = fig.text(0.5, y, text, ha="center", va="top", fontsize="small")
+    text.set_gid("caption")
+    return text
+
+
+def figure_caption(fig) -> str | None:
+    """The text of the caption line of ``fig``, None without one."""
+    texts = [t.get_text() for t in fig.texts if t.get_gid() == "caption"]
+    return texts[0] if texts else None
+
+
+def metric_name(env_id: str) -> str:
+    """The paper's metric of the task, in words ("return", "episode length", ...)."""
+    return METRIC_KIND_LABELS.get(PAPER_METRICS.get(env_id.split(":")[-1]), "return")
+
+
 def metric_label(env_id: str, window: int) -> str:
-    """The y label: the paper's metric of the task, windowed."""
-    kind = PAPER_METRICS.get(env_id.split(":")[-1])
-    return f"{METRIC_KIND_LABELS.get(kind, 'return')} (window {window})"
+    """The y label of training curves: the paper's metric of the task, windowed."""
+    return f"{metric_name(env_id)} (window {window})"
 
 
-def curves(frame: pd.DataFrame, window: int, episodes_per_iteration: int, ax=None):
+def eval_label(env_id: str, episodes: int | None) -> str:
+    """The y label of greedy-evaluation curves: the metric, mean over each iteration's episodes.
+
+    >>> print(eval_label("ChainMDP-v0", 1))
+    greedy eval return
+    (mean over eval episodes, 1 per iteration)
+    """
+    each = "" if episodes is None else f", {episodes} per iteration"
+    return f"greedy eval {metric_name(env_id)}\n(mean over eval episodes{each})"
+
+
+def _per_seed_table(rows: pd.DataFrame, window: int) -> pd.DataFrame:
+    """One agent's rows of one phase: the metric per CSV ``iteration`` (index), a column a seed.
+
+    Training rows are windowed over ``window`` episodes, then averaged per iteration; eval rows
+    are averaged per iteration. Iterations some seed lacks are dropped.
+    """
+    per_seed = {}
+    for seed, run in rows.sort_values("episode").groupby("seed"):
+        values = run["metric"].to_numpy()
+        if run["phase"].iloc[0] == "train":
+            values = windowed_return(values, window)
+        per_seed[seed] = pd.Series(values).groupby(run["iteration"].to_numpy()).mean()
+    return pd.DataFrame(per_seed).dropna()
+
+
+def curves(frame: pd.DataFrame, window: int, episodes_per_iteration: int, ax=None, colours=None):
     """Windowed metric per iteration, mean across seeds with a 95% bootstrap CI band per agent.
 
     ``frame`` holds the rows of one phase; training rows are windowed over ``window`` episodes,
-    eval rows are averaged per iteration. Figures 2a-c, 3a-c.
+    eval rows are averaged per iteration. x is the CSVs' ``iteration`` (from 0), on integer
+    ticks. Figures 2a-c, 3a-c.
     """
     ax = ax or plt.gca()
-    colours = palette(frame["agent"].unique())
+    colours = colours or palette(frame["agent"].unique())
     for agent, rows in frame.groupby("agent", sort=True):
-        per_seed = []
-        for _, run in rows.sort_values("episode").groupby("seed"):
-            values = run["metric"].to_numpy()
-            if run["phase"].iloc[0] == "train":
-                values = windowed_return(values, window)
-            per_seed.append(pd.Series(values).groupby(run["iteration"].to_numpy()).mean())
-        table = pd.concat(per_seed, axis=1).dropna()
+        table = _per_seed_table(rows, window)
         mean, low, high = mean_with_ci(table.to_numpy().T)
-        x = table.index.to_numpy() + 1
+        x = table.index.to_numpy()
         ax.plot(x, mean, color=colours[agent], label=agent)
         ax.fill_between(x, low, high, color=colours[agent], alpha=0.2, linewidth=0)
     ax.set_xlabel(f"iteration ({episodes_per_iteration} episodes)")
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     env_id = frame["env_id"].iloc[0]
-    ax.set_ylabel(metric_label(env_id, window))
-    ax.legend(frameon=False)
+    if (frame["phase"] == "eval").all():
+        per_iteration = frame.groupby(["agent", "seed", "iteration"]).size().unique()
+        ax.set_ylabel(eval_label(env_id, per_iteration[0] if len(per_iteration) == 1 else None))
+    else:
+        ax.set_ylabel(metric_label(env_id, window))
     return ax
 
 
-def visit_frequency(visits: pd.DataFrame, episodes: int, ax=None):
+def visit_frequency(visits: pd.DataFrame, episodes: int, ax=None, colours=None):
     """Fraction of the first ``episodes`` training episodes that visited each state (Figure 2d).
 
-    ``visits`` has columns agent, seed, episode, s1..sN (0/1). One line per agent, mean over
-    seeds, with a 95% bootstrap CI band.
+    ``visits`` has columns agent, seed, episode, s1..sN (0/1); x is the state's column number.
+    One line per agent, mean over seeds, with a 95% bootstrap CI band.
     """
     ax = ax or plt.gca()
     states = [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
-    colours = palette(visits["agent"].unique())
+    colours = colours or palette(visits["agent"].unique())
     for agent, rows in visits.groupby("agent", sort=True):
         per_seed = [
             state_visit_frequency(
@@ -130,23 +292,23 @@ def visit_frequency(visits: pd.DataFrame, episodes: int, ax=None):
             for _, run in rows.groupby("seed")
         ]
         mean, low, high = mean_with_ci(np.stack(per_seed))
-        x = np.arange(1, len(states) + 1)
+        x = np.array([int(c[1:]) for c in states])
         ax.plot(x, mean, color=colours[agent], label=agent)
         ax.fill_between(x, low, high, color=colours[agent], alpha=0.2, linewidth=0)
     ax.set_xlabel("state index")
     ax.set_ylabel(f"visit frequency (first {episodes} episodes)")
     ax.set_ylim(-0.02, 1.02)
-    ax.legend(frameon=False)
     return ax
 
 
-def trajectories(frame: pd.DataFrame, iteration: int, ax=None):
+def trajectories(frame: pd.DataFrame, iteration: int, ax=None, colours=None):
     """Observations visited during one iteration, one colour per agent (Figure 3d).
 
-    ``frame`` has columns agent, seed, iteration, obs_0 (MountainCar: position), obs_1 (velocity).
+    ``frame`` has columns agent, seed, iteration, obs_0 (MountainCar: position), obs_1
+    (velocity); ``iteration`` is the CSVs' (from 0), as is the title.
     """
     ax = ax or plt.gca()
-    colours = palette(frame["agent"].unique())
+    colours = colours or palette(frame["agent"].unique())
     rows = frame[frame["iteration"] == iteration]
     for agent, points in rows.groupby("agent", sort=True):
         ax.scatter(
@@ -154,8 +316,7 @@ def trajectories(frame: pd.DataFrame, iteration: int, ax=None):
         )
     ax.set_xlabel("position")
     ax.set_ylabel("velocity")
-    ax.set_title(f"iteration {iteration + 1}")
-    ax.legend(frameon=False, markerscale=5)
+    ax.set_title(f"iteration {iteration}")
     return ax
 
 
@@ -170,18 +331,24 @@ def final_by_run(frame: pd.DataFrame, window: int) -> dict[str, np.ndarray]:
 
 
 def sensitivity(
-    finals: dict[str, np.ndarray], points: dict[str, dict], x: str, line=None, ax=None
+    finals: dict[str, np.ndarray],
+    points: dict[str, dict],
+    x: str,
+    line=None,
+    ax=None,
+    cmap: str = SENSITIVITY_CMAPS[0],
 ):
     """Final windowed metric against grid axis ``x``, one line per value of axis ``line``.
 
     ``points`` maps each run label to its grid point ({axis: value}); ``finals`` gives each
-    label's per-seed final metrics. Mean over seeds with a 95% bootstrap CI band (Figure 5).
+    label's per-seed final metrics. Mean over seeds with a 95% bootstrap CI band (Figure 5),
+    the lines in shades of ``cmap``, labelled "axis = value".
     A positive axis spanning more than a factor of 100 (sigma) is drawn on a log scale.
     """
     ax = ax or plt.gca()
     xs = sorted({p[x] for p in points.values()})
     lines = sorted({p[line] for p in points.values()}) if line else [None]
-    colours = sns.color_palette("viridis", len(lines))
+    colours = sns.color_palette(cmap, len(lines))
     for colour, value in zip(colours, lines, strict=True):
         labels = {p[x]: label for label, p in points.items() if line is None or p[line] == value}
         present = [v for v in xs if v in labels and labels[v] in finals]
@@ -195,8 +362,6 @@ def sensitivity(
     if min(xs) > 0 and max(xs) / min(xs) > 100:
         ax.set_xscale("log")
     ax.set_xlabel(x)
-    if line is not None:
-        ax.legend(frameon=False)
     return ax
 
 
@@ -211,12 +376,14 @@ def interval_estimates(
     xlabel: str,
     reps: int = BOOTSTRAP_REPS,
     seed: int = 0,
+    colours=None,
 ):
     """Rliable's interval-estimate figure: median, IQM, mean and optimality gap of each agent.
 
     ``matrices`` is {agent: (num_runs x num_tasks)}, as ``score_matrices`` gives it; each bar is
-    a stratified bootstrap 95% CI, each tick the point estimate. Without ``normalized`` scores
-    the optimality gap (the shortfall from 1) means nothing and is left out. Returns the Figure.
+    a stratified bootstrap 95% CI, each tick the point estimate; the rows are named by the y
+    tick labels (no legend). Without ``normalized`` scores the optimality gap (the shortfall
+    from 1) means nothing and is left out. Returns the Figure.
     """
     from rliable import plot_utils
 
@@ -234,7 +401,7 @@ def interval_estimates(
         intervals,
         metric_names=[title for _, title in shown],
         algorithms=agents,
-        colors=palette(agents),
+        colors=colours or palette(agents),
         xlabel=xlabel,
         row_height=row_height,
         subfigure_width=3.4,
@@ -252,6 +419,7 @@ def performance_profile(
     reps: int = BOOTSTRAP_REPS,
     seed: int = 0,
     ax=None,
+    colours=None,
 ):
     """Rliable's performance profile: the fraction of runs scoring above each tau, per agent.
 
@@ -267,14 +435,13 @@ def performance_profile(
         profiles,
         taus,
         performance_profile_cis=cis,
-        colors=palette(agents),
+        colors=colours or palette(agents),
         xlabel=xlabel,
         ylabel=r"fraction of runs with score $> \tau$",
         labelsize="large",
         ticklabelsize="large",
         ax=ax,
     )
-    ax.legend(frameon=False)
     return ax
 
 
@@ -289,41 +456,88 @@ def save(fig, path: Path) -> list[Path]:
 
 def plot_folder(folder: Path, protocol) -> list[Path]:
     """Write every figure of a results folder beside it; return the files written."""
+    written = []
+    for name, fig in folder_figures(folder, protocol).items():
+        written += save(fig, Path(folder) / name)
+    return written
+
+
+def folder_figures(folder: Path, protocol) -> dict[str, plt.Figure]:
+    """Every figure of a results folder, by file name (without suffix), one palette for all."""
     from eval_protocols.results import load_results, load_sidecars
 
     sns.set_theme(style="whitegrid")
     frame = load_results(folder)
+    colours = palette(frame["agent"].unique())
+    figures = {"curves": curves_figure(frame, protocol, colours)}
+    visits = load_sidecars(folder, "visits")
+    if not visits.empty:
+        figures["visits"] = visits_figure(visits, protocol, colours)
+    paths = load_sidecars(folder, "trajectories")
+    if not paths.empty and protocol.metrics.trajectory_iterations:
+        figures["trajectories"] = trajectories_figure(paths, protocol, colours)
+    for label, axes_values in protocol.grid.items():
+        fig = sensitivity_figure(frame, protocol, label, list(axes_values))
+        if fig is not None:
+            figures[f"sensitivity-{label}"] = fig
+    figures.update(rliable_figures(protocol, frame, colours))
+    return figures
+
+
+def _seeds(frame: pd.DataFrame) -> dict[str, int]:
+    return frame.groupby("agent")["seed"].nunique().to_dict()
+
+
+def _bands_caption(counts: dict[str, int]) -> str:
+    return f"Bands: 95% bootstrap CI over {seed_note(counts)} (lines: the mean over seeds)."
+
+
+def curves_figure(frame: pd.DataFrame, protocol, colours=None) -> plt.Figure:
+    """``curves``: a training panel, a greedy-evaluation panel when there are eval rows."""
+    colours = colours or palette(frame["agent"].unique())
     window, per_iteration = protocol.metrics.window, protocol.budget.episodes_per_iteration
     phases = [p for p in ("train", "eval") if (frame["phase"] == p).any()]
     fig, axes = plt.subplots(
-        1, len(phases), figsize=(5.5 * len(phases), 4), squeeze=False, layout="constrained"
+        1, len(phases), figsize=(5.5 * len(phases) + 1.5, 4.5), squeeze=False, layout="constrained"
     )
     for ax, phase in zip(axes[0], phases, strict=True):
-        curves(frame[frame["phase"] == phase], window, per_iteration, ax=ax)
+        curves(frame[frame["phase"] == phase], window, per_iteration, ax=ax, colours=colours)
         ax.set_title({"train": "training episodes", "eval": "greedy evaluation"}[phase])
     fig.suptitle(protocol.description or protocol.name)
-    written = save(fig, folder / "curves")
-    visits = load_sidecars(folder, "visits")
-    if not visits.empty:
-        fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
-        visit_frequency(visits, per_iteration, ax=ax)
-        written += save(fig, folder / "visits")
-    paths = load_sidecars(folder, "trajectories")
-    if not paths.empty:
-        chosen = protocol.metrics.trajectory_iterations
-        fig, axes = plt.subplots(
-            1, len(chosen), figsize=(5 * len(chosen), 4), squeeze=False, layout="constrained"
-        )
-        for ax, iteration in zip(axes[0], chosen, strict=True):
-            trajectories(paths, iteration, ax=ax)
-        written += save(fig, folder / "trajectories")
-    for label, axes_values in protocol.grid.items():
-        written += _sensitivity_figure(folder, protocol, frame, label, list(axes_values))
-    written += _rliable_figures(folder, protocol, frame)
-    return written
+    figure_legend(fig)
+    caption(fig, _bands_caption(_seeds(frame[frame["phase"].isin(phases)])))
+    return fig
 
 
-def _rliable_figures(folder: Path, protocol, frame: pd.DataFrame) -> list[Path]:
+def visits_figure(visits: pd.DataFrame, protocol, colours=None) -> plt.Figure:
+    """``visits``: the states the first iteration's episodes visited (Figure 2d)."""
+    fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
+    visit_frequency(visits, protocol.budget.episodes_per_iteration, ax=ax, colours=colours)
+    fig.suptitle(protocol.description or protocol.name)
+    figure_legend(fig)
+    caption(fig, _bands_caption(_seeds(visits)))
+    return fig
+
+
+def trajectories_figure(paths: pd.DataFrame, protocol, colours=None) -> plt.Figure:
+    """``trajectories``: a panel per recorded iteration of the observations visited (Fig. 3d)."""
+    chosen = protocol.metrics.trajectory_iterations
+    fig, axes = plt.subplots(
+        1, len(chosen), figsize=(5 * len(chosen) + 1, 4.5), squeeze=False, layout="constrained"
+    )
+    for ax, iteration in zip(axes[0], chosen, strict=True):
+        trajectories(paths, iteration, ax=ax, colours=colours)
+    fig.suptitle(protocol.description or protocol.name)
+    figure_legend(fig, markerscale=5)
+    caption(
+        fig,
+        f"Points: every step of the iteration's training episodes, {seed_note(_seeds(paths))} "
+        "pooled (no bands).",
+    )
+    return fig
+
+
+def rliable_figures(protocol, frame: pd.DataFrame, colours=None) -> dict[str, plt.Figure]:
     """Rliable's interval estimates and performance profile of the final windowed metric.
 
     Normalised with the task's default bounds where it has them (else raw, without the
@@ -337,50 +551,69 @@ def _rliable_figures(folder: Path, protocol, frame: pd.DataFrame) -> list[Path]:
     matrices = score_matrices([train], window, normalize=normalize)
     matrices = {agent: m for agent, m in matrices.items() if len(m) >= 2}
     if not matrices:
-        return []
+        return {}
+    colours = colours or palette(matrices)
     final = f"final {metric_label(protocol.env_id, window)}"
     if bounds is not None:
         final = f"normalised {final}, [{bounds[0]:g}, {bounds[1]:g}] -> [0, 1]"
-    runs = sorted({len(m) for m in matrices.values()})
-    counts = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
-    title = (
-        f"{protocol.description or protocol.name}: {counts} runs per agent, "
-        "stratified bootstrap 95% CIs"
-    )
-    fig = interval_estimates(matrices, bounds is not None, final)
-    fig.suptitle(title, y=1 + 0.6 / fig.get_figheight(), fontsize="x-large")
-    written = save(fig, folder / "interval-estimates")
+    title = f"{protocol.description or protocol.name}: final metric per agent"
+    counts = seed_note({agent: len(m) for agent, m in matrices.items()})
+    fig = interval_estimates(matrices, bounds is not None, final, colours=colours)
+    height = fig.get_figheight()
+    fig.suptitle(title, y=1 + 0.6 / height, fontsize="x-large")
+    caption(
+        fig,
+        f"Bars: 95% stratified bootstrap CI over {counts} (ticks: the point estimates).",
+        y=-1.1 / height,  # below rliable's x label
+    ).set_fontsize("large")
+    figures = {"interval-estimates": fig}
     scores = np.concatenate([m.ravel() for m in matrices.values()])
     low, high = scores.min(), scores.max()
     if bounds is not None:
         low, high = min(low, 0.0), max(high, 1.0)
     if low == high:
         low, high = low - 0.5, high + 0.5
-    fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
-    performance_profile(matrices, np.linspace(low, high, 101), f"{final} " + r"($\tau$)", ax=ax)
-    ax.set_title(title, fontsize="medium")
-    return written + save(fig, folder / "performance-profile")
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), layout="constrained")
+    taus = np.linspace(low, high, 101)
+    performance_profile(matrices, taus, f"{final} " + r"($\tau$)", ax=ax, colours=colours)
+    fig.suptitle(title)
+    figure_legend(fig)
+    caption(fig, f"Bands: 95% stratified bootstrap CI over {counts} (lines: the fraction).")
+    figures["performance-profile"] = fig
+    return figures
 
 
-def _sensitivity_figure(folder: Path, protocol, frame: pd.DataFrame, label: str, axes) -> list:
-    """Figure 5 for one grid agent: each axis against the final metric, a line per other value."""
+def sensitivity_figure(frame: pd.DataFrame, protocol, label: str, axes) -> plt.Figure | None:
+    """Figure 5 for one grid agent: each axis against the final metric, a line per other value.
+
+    None for three or more axes (a figure of them would need a choice of slices).
+    """
     if len(axes) not in (1, 2):
-        return []  # a figure of three or more axes would need a choice of slices
+        return None
     points = {run.label: _point(run.config, axes) for run in protocol.runs() if run.agent == label}
     finals = final_by_run(frame, protocol.metrics.window)
     pairs = [(axes[0], None)] if len(axes) == 1 else [(axes[0], axes[1]), (axes[1], axes[0])]
+    legend_width = 1.5 if len(axes) == 2 else 0.0  # one axis: a single, unlabelled line
     fig, panels = plt.subplots(
-        1, len(pairs), figsize=(5.5 * len(pairs), 4), squeeze=False, layout="constrained"
+        1,
+        len(pairs),
+        figsize=(5.5 * len(pairs) + legend_width, 4.5),
+        squeeze=False,
+        layout="constrained",
     )
-    for ax, (x, line) in zip(panels[0], pairs, strict=True):
-        sensitivity(finals, points, x, line, ax=ax)
+    for ax, (x, line), cmap in zip(panels[0], pairs, SENSITIVITY_CMAPS, strict=False):
+        sensitivity(finals, points, x, line, ax=ax, cmap=cmap)
         ax.set_ylabel(f"final {metric_label(protocol.env_id, protocol.metrics.window)}")
-    seeds = len(protocol.seeds)
-    fig.suptitle(
-        f"{protocol.description or protocol.name}: {label}, final metric per grid point "
-        f"(mean of {seeds} seeds, 95% bootstrap CI)"
+    fig.suptitle(f"{protocol.description or protocol.name}: {label}, final metric per grid point")
+    figure_legend(fig)
+    counts = sorted({len(finals[run]) for run in points if run in finals}) or [0]
+    n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    caption(
+        fig,
+        f"Bands: 95% bootstrap CI over {n} seed{'' if counts == [1] else 's'} per grid point "
+        "(points: the mean over seeds).",
     )
-    return save(fig, folder / f"sensitivity-{label}")
+    return fig
 
 
 def _point(config: dict, axes) -> dict:

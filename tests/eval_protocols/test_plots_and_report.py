@@ -42,7 +42,13 @@ def test_curves_draw_one_line_and_one_band_per_agent_with_the_papers_axes(chain_
             frame[frame["phase"] == phase], window=5, episodes_per_iteration=5, ax=None
         )
         assert ax.get_xlabel() == "iteration (5 episodes)"
-        assert ax.get_ylabel() == "return (window 5)"
+        assert (
+            ax.get_ylabel()
+            == {
+                "train": "return (window 5)",
+                "eval": "greedy eval return\n(mean over eval episodes, 1 per iteration)",
+            }[phase]
+        )
         assert [line.get_label() for line in ax.get_lines()] == ["bdqn", "dqn", "ge", "noisynet"]
         assert len(bands(ax)) == 4
         ax.figure.clf()
@@ -87,7 +93,7 @@ def test_visit_and_trajectory_figures_label_their_axes():
     assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == (
         "position",
         "velocity",
-        "iteration 10",
+        "iteration 9",  # as the CSVs count: from 0
     )
     assert len(ax.collections) == 2
 
