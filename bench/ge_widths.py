@@ -53,6 +53,16 @@ CANDIDATES = {
         "ge",
         {**PAPER_GE, "prior_scale": 3.0, "target_noise": False},
     ),
+    "ge default": ("ge", {}),
+    "ge default, theta per episode": ("ge", {"resample": "episode"}),
+    "ge prior 1, sigma 0.01, theta per episode": (
+        "ge",
+        {"prior_scale": 1.0, "resample": "episode"},
+    ),
+    "ge prior 3, sigma 0.001, theta per episode": (
+        "ge",
+        {"sigma": 0.001, "resample": "episode"},
+    ),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }
@@ -79,7 +89,7 @@ def mean_sigma(agent) -> float | None:
     return float(scale.mean()) if scale.numel() and agent.algorithm.name == "ge" else None
 
 
-def run(task: str, label: str, num_seeds: int = 3) -> dict:
+def run(task: str, label: str, num_seeds: int = 3, rescale: bool = False) -> dict:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
@@ -87,6 +97,12 @@ def run(task: str, label: str, num_seeds: int = 3) -> dict:
     if task.startswith("ChainMDP"):
         n = int(task.split("n=")[1])
         seeds, make = chain_seeds(n, num_seeds), lambda: gym.make("ChainMDP-v0", n=n)
+    elif rescale:  # observations mapped from their Box bounds to [-1, 1]
+        seeds = list(range(num_seeds))
+
+        def make():
+            return gym.wrappers.RescaleObservation(gym.make(task), -1.0, 1.0)
+
     else:
         seeds, make = list(range(num_seeds)), lambda: gym.make(task)
     envs, eval_envs = [make() for _ in seeds], [make() for _ in seeds]
@@ -116,7 +132,7 @@ def run(task: str, label: str, num_seeds: int = 3) -> dict:
     )
     finals = [float(np.mean(m[-WINDOW:])) for m in metrics.values()]
     result = {
-        "task": task,
+        "task": task + (" rescaled" if rescale else ""),
         "label": label,
         "seeds": seeds,
         "final_metric": finals,
@@ -163,6 +179,11 @@ def main() -> None:
     parser.add_argument("--only", nargs="*", default=None, help="labels to run (default: all)")
     parser.add_argument("--tasks", nargs="*", default=None, help="tasks to run (default: all)")
     parser.add_argument("--seeds", type=int, default=3, help="seeds per row, in lockstep")
+    parser.add_argument(
+        "--rescale-observations",
+        action="store_true",
+        help="map the sparse tasks' observations to [-1, 1] (RescaleObservation)",
+    )
     args = parser.parse_args()
     if args.table:
         print(table(args.out))
@@ -175,10 +196,11 @@ def main() -> None:
     tasks = args.tasks or list(SPARSE_TASKS) + [f"ChainMDP-v0 n={n}" for n in CHAINS]
     labels = args.only or list(CANDIDATES)
     todo = [
-        (t, lab, args.seeds)
+        (t, lab, args.seeds, args.rescale_observations)
         for t in tasks
         for lab in labels
-        if (t, lab) not in done and not (t.startswith("Chain") and CANDIDATES[lab][0] != "ge")
+        if (t + (" rescaled" if args.rescale_observations else ""), lab) not in done
+        and not (t.startswith("Chain") and CANDIDATES[lab][0] != "ge")
     ]
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         for result in pool.imap_unordered(_run, todo):
