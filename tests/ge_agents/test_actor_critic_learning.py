@@ -11,11 +11,23 @@ import ge_envs
 from ge_agents import make_agent
 from ge_agents.training import train_lockstep
 
-SEEDS, STEPS = [0, 1], 50_000
+SEEDS = [0, 1]
+BALANCED, MAX_STEPS = 500, 50_000  # ddpg: a 10-episode mean return of 500 within 50k steps
+SPARSE_STEPS = 25_000  # ddpg-ge's budget on the sparse task
+
+
+def best_mean(returns: list[float], width: int = 10) -> float:
+    """The best mean of ``width`` consecutive episodes (-inf before there are that many)."""
+    r = np.asarray(returns, dtype=float)
+    return max((r[i : i + width].mean() for i in range(len(r) - width + 1)), default=-np.inf)
 
 
 def lengths_and_returns(algorithm: str, env_id: str) -> dict[int, list[tuple[int, float]]]:
-    """Each seed's (length, return) per training episode within STEPS env steps."""
+    """Each seed's (length, return) per training episode.
+
+    ``ddpg`` trains until both seeds balanced (a 10-episode mean of ``BALANCED``) or
+    ``MAX_STEPS``; ``ddpg-ge`` for ``SPARSE_STEPS``.
+    """
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
@@ -26,9 +38,15 @@ def lengths_and_returns(algorithm: str, env_id: str) -> dict[int, list[tuple[int
     def record(episode):
         episodes[episode.seed].append((episode.length, episode.episode_return))
 
-    train_lockstep(
-        agent, envs, SEEDS, 10**6, record, progress=False, stop=lambda: agent.env_steps >= STEPS
-    )
+    def balanced() -> bool:
+        return all(best_mean([r for _, r in e]) >= BALANCED for e in episodes.values())
+
+    def stop() -> bool:
+        if algorithm == "ddpg":
+            return agent.env_steps >= MAX_STEPS or balanced()
+        return agent.env_steps >= SPARSE_STEPS
+
+    train_lockstep(agent, envs, SEEDS, 10**6, record, progress=False, stop=stop)
     return episodes
 
 
@@ -41,18 +59,16 @@ def runs():
 
 @pytest.mark.slow
 def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
-    # Measured when written: a 10-episode mean of 500 first after 20,665 and 16,727 steps, and
-    # a best 10-episode mean of 1,000 on both seeds.
+    # Measured when written: a 10-episode mean of 500 first after 20,665 and 16,727 steps.
     for seed, episodes in runs[("ddpg", "InvertedPendulum-v5")].items():
-        returns = np.array([r for _, r in episodes])
-        best = max(returns[i : i + 10].mean() for i in range(len(returns) - 9))
-        assert best >= 500, (seed, best)
+        best = best_mean([r for _, r in episodes])
+        assert best >= BALANCED, (seed, best)
 
 
 @pytest.mark.slow
-def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_50k_steps(runs):
-    # Measured when written: mean length of the first 20 episodes 9.5 and 20.7, of the last 20
-    # 916.6 and 698.0.
+def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_25k_steps(runs):
+    # Measured when written: mean length of the first 20 episodes 9.4 and 20.6, of the last 20
+    # within 25k steps 647.5 and 665.9.
     for seed, episodes in runs[("ddpg-ge", "SparseInvertedPendulum-v0")].items():
         lengths = np.array([n for n, _ in episodes])
         first, last = lengths[:20].mean(), lengths[-20:].mean()
