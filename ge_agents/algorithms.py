@@ -4,10 +4,12 @@
 name       Z_theta(s, a)         q_phi(theta)                    acting
 =========  ====================  ==============================  ==========================
 dqn        point                 Dirac                           epsilon-greedy
-noisynet   point                 Gaussian (independent or        argmax, theta ~ q each step
-                                 factorized noise)
+noisynet   point                 Gaussian, Fortunato's: sigma    argmax, theta ~ q each step
+                                 learned, one theta per pass
 ge         Gaussian N(Q, sigma)  Gaussian, sigma = softplus(rho)  argmax, theta ~ q each step
-bdqn       point                 ensemble of K heads             one head per episode
+                                 one theta per element
+bdqn       point                 ensemble of K heads, each with  one head per episode
+                                 its own last hidden layer
 c51        categorical, M atoms  Dirac                           epsilon-greedy on the mean
 ge-categ.  categorical, M atoms  Gaussian, as ge                 argmax of the mean, theta ~ q
 =========  ====================  ==============================  ==========================
@@ -19,12 +21,16 @@ The actor-critic instances (Section 4.4, ``ge_agents.actor_critic``) pair one of
 with a deterministic actor pi(s): ``ddpg`` (Dirac critic, Gaussian action noise),
 ``ddpg-noisynet`` and ``ddpg-ge`` (NoisyNet's and GE's critics, acting with pi(s) itself).
 
-What makes GE differ from NoisyNet is one line of the table below: its return model is
-``GaussianReturn``, whose loss is the Gaussian NLL minus H(q_phi) / |B| (eq. (7)) and whose
-targets carry the sigma * eps sample of Z (Algorithm 2, line 10); NoisyNet's point return
-drops both. Why GE escapes a bad start on the chain: while an agent is stuck, the weights that
-unvisited states use get no data gradient, and the entropy term, which Adam rescales to steps of
-about the learning rate, widens them steadily until exploration reaches the reward. Under the
+What makes GE differ from NoisyNet with ``noise="ge"`` is one line of the table below: its
+return model is ``GaussianReturn``, whose loss is the Gaussian NLL minus H(q_phi) / |B| (eq. (7))
+and whose targets carry the sigma * eps sample of Z (Algorithm 2, line 10); NoisyNet's point
+return drops both (the paper's unification, Section 5). By default NoisyNet's q_phi is also
+the one Fortunato et al. (2018) define, a second line: ``IndependentLinear``, the std learned
+directly, one theta per forward pass of the minibatch, their initialisation.
+
+Why GE escapes a bad start on the chain: while an agent is stuck, the weights that unvisited
+states use get no data gradient, and the entropy term, which Adam rescales to steps of about the
+learning rate, widens them steadily until exploration reaches the reward. Under the
 paper's flat prior nothing stops that walk, on any task: the widths of weights the output
 ignores grow without bound and the sampled network turns to noise. GE's default prior is
 therefore Gaussian (``LearnerConfig.prior_scale``), which bounds every width by its prior's;
@@ -43,10 +49,15 @@ import torch
 from ge_agents.actor_critic import ActorCriticLearner
 from ge_agents.config import LearnerConfig
 from ge_agents.learner import Learner, space_from_record
-from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear
+from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear, IndependentLinear
 from ge_agents.returns import CategoricalReturn, GaussianReturn, PointReturn
 
-NOISY_LAYERS = {"independent": GaussianLinear, "factorized": FactorizedLinear}
+NOISY_LAYERS = {
+    "independent": IndependentLinear,
+    "factorized": FactorizedLinear,
+    "ge": GaussianLinear,
+}
+"""NoisyNet's q_phi for each ``LearnerConfig.noise``: Fortunato et al.'s two, or GE's."""
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-NOISE_KINDS = ("independent", "factorized")
+NOISE_KINDS = ("independent", "factorized", "ge")
 PER_SEED_FIELDS = ("learning_rate", "epsilon", "sigma", "rho", "entropy_scale")
 """Fields that are data, not shapes: seeds trained in one lockstep batch may differ in them."""
 RESAMPLE_KINDS = ("step", "episode")
@@ -52,9 +52,16 @@ class LearnerConfig:
     grid (log10 sigma in [-8, -1]) and was chosen with ``prior_scale`` by this package's
     measurements (docs/ge-widths.md); the first author's code used 0.1."""
     rho: float = field(default_factory=lambda: softplus_inverse(0.017))
-    """Initial rho of every weight, std softplus(rho) = 0.017 (first author's code; Fortunato)."""
+    """Every weight's initial std is softplus(rho) = 0.017 (first author's code; Fortunato et al.
+    2018's independent noise). GE's layers store and learn rho itself; NoisyNet's ``independent``
+    layers learn the std directly, starting at softplus(rho); ``factorized`` ignores it."""
     noise: str = "independent"
-    """NoisyNet's noise: ``independent`` Gaussian per weight, or Fortunato's ``factorized``."""
+    """NoisyNet's q_phi: ``independent``, Fortunato et al. (2018)'s independent Gaussian per
+    weight, one theta per forward pass of the minibatch, the std learned directly, means from
+    U(+-sqrt(3 / fan_in)); ``factorized``, their factorized noise (sigma_0 = 0.5), which they used
+    for DQN; or ``ge``, GE's layer: std softplus(rho), a fresh theta per minibatch element (local
+    reparameterization), means from PyTorch's init, so that ``noisynet`` is exactly GE without the
+    KL term and the targets' sigma eps (the paper's Section 5)."""
     resample: str = "step"
     """When acting draws theta ~ q: every ``step`` (Algorithm 2) or once per ``episode``."""
     entropy_scale: float | None = None
@@ -71,13 +78,18 @@ class LearnerConfig:
     """``adam`` (first author's code), or ``sgd``: phi <- phi - alpha grad, as Algorithm 2 writes
     it."""
     scale_learning_rate: float | None = None
-    """Adam step size of the scale entries (rho) alone; None means ``learning_rate``."""
+    """Adam step size of the scale entries alone (rho, or sigma where the layer learns it
+    directly); None means ``learning_rate``."""
     target_noise: bool = True
     """GE: add the sigma * eps term to targets, x = r + gamma (Q_theta-(s', a') + sigma eps)."""
     num_heads: int = 10
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5
     """Bootstrapped DQN: probability that a head trains on a transition (Osband et al. 2016)."""
+    head_hidden_layer: bool = True
+    """Bootstrapped DQN: each head owns the last hidden layer and an output layer, on a torso of
+    the hidden layers before it (Osband et al. 2016); False: each head is one linear layer on a
+    torso of every hidden layer. With no hidden layer the heads are linear either way."""
     num_atoms: int = 51
     """``c51``, ``ge-categorical``: atoms of the categorical return (Bellemare et al. 2017)."""
     v_min: float = -10.0

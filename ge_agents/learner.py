@@ -21,6 +21,12 @@ Deviations from the paper, each with its reason:
    flat prior, and its default sigma is 0.01: under Adam the flat prior lets the widths of
    weights the output ignores grow without bound, and GE then loses to DQN on the sparse tasks
    (docs/ge-widths.md). ``prior_scale=None, sigma=0.1`` is the paper's algorithm.
+5. Bootstrapped DQN's loss is the mean squared TD error over the minibatch's (transition, head)
+   pairs whose mask is 1, so the shared torso's gradient is the mean over those pairs of each
+   pair's gradient: the sum of what the heads pass back, where Osband et al. (2016) scale that
+   sum by 1 / K. Adam's per-entry normalisation cancels a constant factor, so under Adam both
+   take the same steps (up to Adam's epsilon); under ``optimizer="sgd"`` the torso would move K
+   times as far here.
 
 The gradient step does not use autograd: the loss's gradient is derived by hand, layer by layer
 (``QNetwork.sample_backward``), which spares autograd's bookkeeping; ``loss`` keeps the
@@ -247,6 +253,7 @@ class Learner:
             [c.rho for c in self.seed_configs],
             self.num_heads,
             prior_scale=self.config.prior_scale if self.returns.regularized else None,
+            head_hidden_layer=self.config.head_hidden_layer,
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._noise_buffer = self._gradient = None
@@ -517,8 +524,9 @@ class Learner:
         """One seed's training log entry, and a fresh start of its loss average.
 
         ``loss``: the mean loss over the updates since the last call (NaN if none);
-        ``sigma_theta_<l>``: the mean weight std of layer l (for posteriors with scales), so
-        the widths of every GE run can be watched; ``sigma_theta_max``: the largest of them all.
+        ``sigma_theta_<l>``: the mean weight std |sigma| of layer l (for posteriors with
+        scales), so the widths of every GE run can be watched; ``sigma_theta_max``: the largest
+        of them all. (NoisyNet learns sigma directly, and a sigma below 0 is the std |sigma|.)
         """
         i = seed_index
         count = self._loss_counts[i]
@@ -531,8 +539,8 @@ class Learner:
         for layer, layer_scales in enumerate(scales):
             sigmas = [v[i].flatten() for k, v in layer_scales.items() if k.endswith("_sigma")]
             values = torch.cat(sigmas)  # the cache also holds the variances sigma^2
-            entry[f"sigma_theta_{layer}"] = float(values.mean())
-        entry["sigma_theta_max"] = float(all_scales[i].max())
+            entry[f"sigma_theta_{layer}"] = float(values.abs().mean())
+        entry["sigma_theta_max"] = float(all_scales[i].abs().max())
         return entry
 
     def _mean_abs_q(self, i: int) -> float:

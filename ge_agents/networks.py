@@ -35,7 +35,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from ge_agents.posteriors import Noise, Params, normal_rows_
+from ge_agents.posteriors import DiracLinear, GroupedLinear, Noise, Params, normal_rows_
 
 ROW_ALIGNMENT = 64
 MIN_OUTPUT_WIDTH = 2
@@ -65,8 +65,13 @@ class QNetwork(nn.Module):
     """Q_theta(s, .) for S seeds at once, with ``num_heads`` heads (K = 1 unless an ensemble).
 
     Maps observations of shape (S, B, obs_dim) to action values of shape (S, B, K, A). Every layer
-    is built by ``layer`` (a class from ``ge_agents.posteriors``); an ensemble is a Dirac torso
-    whose last layer is K heads side by side.
+    is built by ``layer`` (a class from ``ge_agents.posteriors``). An ensemble is a shared torso
+    and K heads. With ``head_hidden_layer`` (Osband et al. 2016) each head owns the last hidden
+    layer and an output layer: the torso is every hidden layer but the last, the heads' hidden
+    layers are one layer K times as wide (they all read the torso's output) and their output
+    layers one ``GroupedLinear`` (head k reads only its own hidden units). Without it, or with no
+    hidden layer, each head is a linear layer on the torso of every hidden layer, the K of them
+    side by side as one layer.
     """
 
     def __init__(
@@ -79,6 +84,7 @@ class QNetwork(nn.Module):
         rho: float | Sequence[float],
         num_heads: int = 1,
         prior_scale: float | None = None,
+        head_hidden_layer: bool = False,
     ):
         super().__init__()
         self.num_heads, self.num_actions, S = num_heads, num_actions, len(generators)
@@ -88,9 +94,16 @@ class QNetwork(nn.Module):
         self.entropy_of, self.entropy_gradient_of = layer.entropy, layer.entropy_gradient
         self.num_outputs = num_heads * num_actions
         sizes = [obs_dim, *hidden_sizes, max(self.num_outputs, MIN_OUTPUT_WIDTH)]
-        self.layers = nn.ModuleList(
-            layer(n_in, n_out, S) for n_in, n_out in zip(sizes, sizes[1:], strict=False)
-        )
+        if num_heads > 1 and head_hidden_layer and hidden_sizes:
+            if layer is not DiracLinear:
+                raise ValueError("heads with their own hidden layer are Dirac layers")
+            sizes[-2] *= num_heads  # the K heads' hidden layers side by side
+            pairs = zip(sizes[:-2], sizes[1:-1], strict=True)
+            layers = [layer(n_in, n_out, S) for n_in, n_out in pairs]
+            layers.append(GroupedLinear(sizes[-2], sizes[-1], S, groups=num_heads))
+        else:
+            layers = [layer(n_in, n_out, S) for n_in, n_out in zip(sizes, sizes[1:], strict=False)]
+        self.layers = nn.ModuleList(layers)
         self.locs = [
             (i, n, s) for i, m in enumerate(self.layers) for n, s in m.loc_shapes().items()
         ]

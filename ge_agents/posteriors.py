@@ -8,12 +8,31 @@ thetas (``Noise``):
 
 - ``MEAN``: theta = the mean of q (greedy evaluation, ``explore=False``).
 - ``SAMPLE``: a fresh theta ~ q, from standard normals ``eps`` of shape ``noise_shape(B)``
-  that the network draws for all layers at once. The independent Gaussian draws one theta per
-  minibatch element through the local reparameterization trick (Kingma et al. 2015): given the
-  input x, each output is Gaussian with mean x mu and variance x^2 sigma^2, so sampling the
-  outputs samples theta exactly and costs out, not in x out, normals. Factorized noise draws one
-  theta per seed per call, as Fortunato et al. (2018) do.
+  that the network draws for all layers at once. GE's Gaussian (``GaussianLinear``) draws one
+  theta per minibatch element through the local reparameterization trick (Kingma et al. 2015):
+  given the input x, each output is Gaussian with mean x mu and variance x^2 sigma^2, so
+  sampling the outputs samples theta exactly and costs out, not in x out, normals. NoisyNet's
+  layers (``IndependentLinear``, ``FactorizedLinear``) draw one theta per seed per pass, for the
+  whole minibatch, as Fortunato et al. (2018) do.
 - ``HELD``: the theta last drawn by ``resample`` (acting with theta held for an episode).
+
+The three Gaussian layers differ as the papers define them:
+
+=====================  ==================  ======================  ===========================
+layer                  phi stores          initial mu, sigma       theta drawn
+=====================  ==================  ======================  ===========================
+``GaussianLinear``     mu, rho; sigma =    U(+-1/sqrt(p)),         per minibatch element
+(GE)                   softplus(rho)       softplus(rho)           (local reparameterization)
+``IndependentLinear``  mu, sigma           U(+-sqrt(3/p)),         per pass
+(NoisyNet)                                 softplus(rho) = 0.017
+``FactorizedLinear``   mu, sigma           U(+-1/sqrt(p)),         per pass, factorized
+(NoisyNet)                                 0.5 / sqrt(p)
+=====================  ==================  ======================  ===========================
+
+(p: the layer's fan-in.) Adam moves a learned sigma by about the step size per update, and
+sigma = softplus(rho) by about sigmoid(rho) times that (0.017 times at sigma = 0.017).
+``GroupedLinear`` is a Dirac layer of K blocks side by side, block k reading only its own
+inputs: the output layers of Bootstrapped DQN's heads.
 
 Training does not go through autograd: ``sample_forward`` is the ``SAMPLE`` pass keeping what
 its gradient needs, and ``sample_backward`` is that gradient derived by hand, a few batched
@@ -75,10 +94,17 @@ def normal_rows_(out: torch.Tensor, generators: Sequence[torch.Generator]) -> to
     return out
 
 
-def _uniform(shape: tuple[int, ...], fan_in: int, generator: torch.Generator) -> torch.Tensor:
-    """PyTorch's default Linear init, U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
-    bound = 1.0 / math.sqrt(fan_in)
+def _uniform(
+    shape: tuple[int, ...], fan_in: int, generator: torch.Generator, gain: float = 1.0
+) -> torch.Tensor:
+    """U(-gain/sqrt(fan_in), gain/sqrt(fan_in)): PyTorch's default Linear init at gain 1."""
+    bound = gain / math.sqrt(fan_in)
     return torch.empty(shape).uniform_(-bound, bound, generator=generator)
+
+
+def softplus_value(rho: float) -> float:
+    """softplus(rho) = log(1 + exp(rho)) of a Python float, in float64 (rho itself above 20)."""
+    return rho if rho > SOFTPLUS_THRESHOLD else math.log1p(math.exp(rho))
 
 
 def _linear_backward(
@@ -165,7 +191,10 @@ class DiracLinear(nn.Module):
 
 
 class GaussianLinear(DiracLinear):
-    """Independent Gaussian per weight, N(mu, softplus(rho)^2) (GE; NoisyNet ``independent``)."""
+    """GE's independent Gaussian per weight, N(mu, softplus(rho)^2), theta drawn per element.
+
+    Also NoisyNet's with ``noise="ge"``: the parameterization the paper's unification assumes.
+    """
 
     scale_transform = staticmethod(softplus)
     scale_transform_derivative = staticmethod(torch.sigmoid)  # d softplus(rho) / d rho
@@ -291,6 +320,85 @@ class GaussianLinear(DiracLinear):
         return scales.reciprocal()
 
 
+class IndependentLinear(DiracLinear):
+    """Fortunato et al.'s independent Gaussian noise: theta = mu + sigma * eps, one per pass.
+
+    One eps per weight and bias, drawn once per seed per forward pass, shared by the whole
+    minibatch (Fortunato et al. 2018, Section 3). The stds are learned directly (no softplus);
+    means start at U(-sqrt(3/p), sqrt(3/p)) and stds at softplus(rho), 0.017 at the default
+    ``rho`` (Section 3.2; p: the fan-in).
+    """
+
+    def __init__(self, in_features: int, out_features: int, num_seeds: int):
+        super().__init__(in_features, out_features, num_seeds)
+        self.register_buffer("held_eps", torch.zeros(num_seeds, *self.noise_shape(1)))
+
+    loc_shapes = GaussianLinear.loc_shapes
+    scale_shapes = GaussianLinear.scale_shapes
+
+    def initial(self, name: str, generator: torch.Generator, rho: float) -> torch.Tensor:
+        """Means U(+-sqrt(3/p)); every std at softplus(rho), computed in float64."""
+        if name.endswith("_sigma"):
+            return torch.full(self.scale_shapes()[name], softplus_value(float(rho)))
+        return _uniform(self.loc_shapes()[name], self.in_features, generator, math.sqrt(3.0))
+
+    def noise_shape(self, batch: int) -> tuple[int, ...]:
+        """One normal per weight (rows 0..in-1) and per bias (the last row), whatever the batch."""
+        return (self.in_features + 1, self.out_features)
+
+    def forward(
+        self, loc: Params, scale: Params, x: torch.Tensor, noise: Noise, eps
+    ) -> torch.Tensor:
+        """Return x W + b, theta = (W, b) the mean, the held draw or the draw ``eps``."""
+        if noise is Noise.MEAN:
+            return torch.baddbmm(loc["bias_mu"], x, loc["weight_mu"])
+        return self.sample_forward(loc, scale, x, self.held_eps if noise is Noise.HELD else eps)[0]
+
+    def _theta(self, loc: Params, scale: Params, eps: torch.Tensor) -> tuple:
+        """(W, b) = (mu_W + sigma_W eps_W, mu_b + sigma_b eps_b), and eps as (eps_W, eps_b)."""
+        eps_weight, eps_bias = eps[:, : self.in_features], eps[:, self.in_features :]
+        weight = torch.addcmul(loc["weight_mu"], scale["weight_sigma"], eps_weight)
+        bias = torch.addcmul(loc["bias_mu"], scale["bias_sigma"], eps_bias)
+        return weight, bias, eps_weight, eps_bias
+
+    def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
+        """The ``SAMPLE`` pass x W + b and what ``sample_backward`` needs: (out, saved)."""
+        weight, bias, eps_weight, eps_bias = self._theta(loc, scale, eps)
+        return torch.baddbmm(bias, x, weight), (x, weight, eps_weight, eps_bias)
+
+    def sample_backward(
+        self,
+        loc: Params,
+        scale: Params,
+        saved: tuple,
+        dout: torch.Tensor,
+        grads: tuple[Params, Params],
+        input_grad: bool = True,
+    ) -> torch.Tensor | None:
+        """Gradients of out = x (mu_W + sigma_W eps_W) + mu_b + sigma_b eps_b.
+
+        dL/d mu_W = dL/dW = x^T dout, dL/d sigma_W = dL/dW * eps_W, dL/d mu_b = sum_B dout,
+        dL/d sigma_b = dL/d mu_b * eps_b, written into ``grads`` = (loc, scale) views; returns
+        dL/dx = dout W^T (None unless ``input_grad``).
+        """
+        x, weight, eps_weight, eps_bias = saved
+        grad_loc, grad_scale = grads
+        _linear_backward(x, dout, grad_loc["weight_mu"], grad_loc["bias_mu"])
+        torch.mul(grad_loc["weight_mu"], eps_weight, out=grad_scale["weight_sigma"])
+        torch.mul(grad_loc["bias_mu"], eps_bias, out=grad_scale["bias_sigma"])
+        return torch.bmm(dout, weight.transpose(1, 2)) if input_grad else None
+
+    def held_weights(self, loc: Params, scale: Params) -> tuple[torch.Tensor, torch.Tensor]:
+        """The held theta as (W, b)."""
+        return self._theta(loc, scale, self.held_eps)[:2]
+
+    @torch.no_grad()
+    def resample(self, seeds: torch.Tensor, generators) -> None:
+        """Draw a new held theta for the seeds whose index is in ``seeds``."""
+        for s in seeds.tolist():
+            self.held_eps[s].normal_(generator=generators[s])
+
+
 def _signed_sqrt(x: torch.Tensor) -> torch.Tensor:
     """Fortunato's f(x) = sgn(x) sqrt(|x|)."""
     return x.sign() * x.abs().sqrt()
@@ -380,3 +488,86 @@ class FactorizedLinear(DiracLinear):
         """Draw new held noise for the seeds whose index is in ``seeds``."""
         for s in seeds.tolist():
             self.held_eps[s].normal_(generator=generators[s])
+
+
+class GroupedLinear(DiracLinear):
+    """K Dirac linear layers side by side, block k of the outputs reading block k of the inputs.
+
+    Bootstrapped DQN's heads end in it: the heads' own hidden layers are one wide layer (they
+    all read the torso), and their output layers this one, so no head reads another's units.
+    Inputs (S, B, K in_k) map to (S, B, K out_k); each block starts as PyTorch's default init
+    for its own fan-in in_k.
+    """
+
+    def __init__(self, in_features: int, out_features: int, num_seeds: int, groups: int):
+        if in_features % groups or out_features % groups:
+            raise ValueError(f"{groups} groups must divide {in_features} and {out_features}")
+        super().__init__(in_features, out_features, num_seeds)
+        self.groups = groups
+        self.group_in, self.group_out = in_features // groups, out_features // groups
+
+    def loc_shapes(self) -> Shapes:
+        """A (in_k, out_k) weight per block and a bias per output."""
+        return {
+            "weight": (self.groups, self.group_in, self.group_out),
+            "bias": (1, self.out_features),
+        }
+
+    def initial(self, name: str, generator: torch.Generator, rho: float) -> torch.Tensor:
+        """PyTorch's default initial value for the fan-in of one block."""
+        return _uniform(self.loc_shapes()[name], self.group_in, generator)
+
+    def _by_group(self, x: torch.Tensor) -> torch.Tensor:
+        """(S, B, K n) as (S K, B, n), block k of seed s at row s K + k."""
+        S, B = x.shape[:2]
+        return x.view(S, B, self.groups, -1).transpose(1, 2).reshape(S * self.groups, B, -1)
+
+    def _by_seed(self, x: torch.Tensor) -> torch.Tensor:
+        """The inverse of ``_by_group``: (S K, B, n) as (S, B, K n)."""
+        B, n = x.shape[1:]
+        return x.view(-1, self.groups, B, n).transpose(1, 2).reshape(-1, B, self.groups * n)
+
+    def _weights(self, loc: Params) -> torch.Tensor:
+        """The blocks' weights as (S K, in_k, out_k)."""
+        return loc["weight"].reshape(-1, self.group_in, self.group_out)
+
+    def forward(
+        self, loc: Params, scale: Params, x: torch.Tensor, noise: Noise, eps
+    ) -> torch.Tensor:
+        """Return block k of x times block k's weight, plus the bias, (S, B, K out_k)."""
+        out = torch.bmm(self._by_group(x), self._weights(loc))
+        return self._by_seed(out).add_(loc["bias"])
+
+    def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
+        """The ``SAMPLE`` pass (theta = phi) and what ``sample_backward`` needs: (out, saved)."""
+        grouped = self._by_group(x)
+        out = self._by_seed(torch.bmm(grouped, self._weights(loc))).add_(loc["bias"])
+        return out, (grouped,)
+
+    def sample_backward(
+        self,
+        loc: Params,
+        scale: Params,
+        saved: tuple,
+        dout: torch.Tensor,
+        grads: tuple[Params, Params],
+        input_grad: bool = True,
+    ) -> torch.Tensor | None:
+        """Block by block a Dirac layer's gradients: dL/dW_k = x_k^T dout_k, dL/db = sum_B dout.
+
+        Returns dL/dx, block k = dout_k W_k^T (None unless ``input_grad``).
+        """
+        (grouped,) = saved
+        grad_loc, _ = grads
+        dout_grouped = self._by_group(dout)
+        grad_weight = torch.bmm(grouped.transpose(1, 2), dout_grouped)
+        grad_loc["weight"].copy_(grad_weight.view_as(grad_loc["weight"]))
+        torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias"])
+        if not input_grad:
+            return None
+        return self._by_seed(torch.bmm(dout_grouped, self._weights(loc).transpose(1, 2)))
+
+    def held_weights(self, loc: Params, scale: Params) -> tuple[torch.Tensor, torch.Tensor]:
+        """(W, b) with W the block-diagonal matrix of the blocks, (S, K in_k, K out_k)."""
+        weight = torch.stack([torch.block_diag(*blocks) for blocks in loc["weight"]])
+        return weight, loc["bias"]

@@ -12,7 +12,7 @@ from ge_agents.returns import ge_loss
 from tests.ge_agents.helpers import run_lockstep
 
 ACTOR_CRITICS = ("ddpg", "ddpg-noisynet", "ddpg-ge")
-NOISES = ("independent", "factorized")
+NOISES = ("independent", "factorized", "ge")
 BOX = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
 ACTIONS = gym.spaces.Box(np.array([-2.0, 0.0], np.float32), np.array([1.0, 3.0], np.float32))
 
@@ -72,7 +72,7 @@ def test_each_actor_update_follows_a_freshly_sampled_critic(algorithm):
     held = []
     for _ in range(3):
         feed(agent, 1)
-        held.append(agent.online.layers[0].weight_eps.clone())
+        held.append(torch.cat([eps.flatten() for eps in agent.online.layers[0].buffers()]))
     assert not torch.equal(held[0], held[1]) and not torch.equal(held[1], held[2])
 
 

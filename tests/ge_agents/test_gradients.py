@@ -12,6 +12,8 @@ from ge_agents.posteriors import (
     DiracLinear,
     FactorizedLinear,
     GaussianLinear,
+    GroupedLinear,
+    IndependentLinear,
     Noise,
     softplus,
 )
@@ -55,7 +57,7 @@ def layer_inputs(layer_class):
     layer = layer_class(IN, OUT, SEEDS).double()
     noise_shape = layer.noise_shape(BATCH)
     eps = torch.randn(SEEDS, *noise_shape, generator=generator, dtype=torch.float64)
-    x = torch.randn(SEEDS, BATCH, IN, generator=generator, dtype=torch.float64)
+    x = torch.randn(SEEDS, BATCH, layer.in_features, generator=generator, dtype=torch.float64)
     entries = [
         torch.randn(SEEDS, *shape, generator=generator, dtype=torch.float64)
         for shape in layer.loc_shapes().values()
@@ -66,7 +68,14 @@ def layer_inputs(layer_class):
     return layer, eps, [t.requires_grad_() for t in (x, *entries)]
 
 
-LAYERS = [DiracLinear, GaussianLinear, FactorizedLinear]
+class ThreeHeads(GroupedLinear):
+    """Bootstrapped DQN's heads' output layer: 3 blocks of (IN, OUT)."""
+
+    def __init__(self, in_features, out_features, num_seeds):
+        super().__init__(3 * in_features, 3 * out_features, num_seeds, groups=3)
+
+
+LAYERS = [DiracLinear, GaussianLinear, IndependentLinear, FactorizedLinear, ThreeHeads]
 
 
 @pytest.mark.parametrize("layer_class", LAYERS, ids=lambda c: c.__name__)
@@ -80,7 +89,7 @@ def test_a_layers_hand_derived_backward_passes_gradcheck(layer_class):
 @pytest.mark.parametrize("layer_class", LAYERS, ids=lambda c: c.__name__)
 def test_a_layers_hand_derived_backward_equals_autograd_through_its_forward(layer_class):
     layer, eps, (x, *entries) = layer_inputs(layer_class)
-    dout = torch.randn(SEEDS, BATCH, OUT, dtype=torch.float64)
+    dout = torch.randn(SEEDS, BATCH, layer.out_features, dtype=torch.float64)
     hand = torch.autograd.grad(
         (HandDerivedLayer.apply(layer, eps, x, *entries) * dout).sum(), [x, *entries]
     )
@@ -95,8 +104,10 @@ def test_a_layers_hand_derived_backward_equals_autograd_through_its_forward(laye
 CONFIGS = {
     "dqn": ("dqn", {}),
     "bdqn": ("bdqn", {}),
+    "bdqn-linear-heads": ("bdqn", {"head_hidden_layer": False}),
     "noisynet-independent": ("noisynet", {"noise": "independent"}),
     "noisynet-factorized": ("noisynet", {"noise": "factorized"}),
+    "noisynet-ge": ("noisynet", {"noise": "ge"}),
     "ge-flat-prior": ("ge", {"prior_scale": None}),
     "ge-gaussian-prior": ("ge", {"prior_scale": 1.0}),
     "ge-no-target-noise": ("ge", {"prior_scale": None, "target_noise": False}),

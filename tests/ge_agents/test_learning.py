@@ -68,8 +68,9 @@ def test_reaches_the_optimal_greedy_return_on_chain_n10_for_3_of_3_seeds(algorit
 
 @pytest.mark.slow
 def test_noisynet_reaches_the_optimal_greedy_return_on_chain_n10_for_2_of_3_seeds():
-    # A faithful NoisyNet can stay at s1 forever, so one failure is allowed. On these
-    # seeds (1, 4, 7) none failed when this was written: all three solved within 60 episodes.
+    # A faithful NoisyNet can stay at s1 forever, so one failure is allowed. On these seeds
+    # (1, 2, 3 for Fortunato's layer) none failed when this was written: they solved after 60,
+    # 50 and 40 episodes (GE's layer, noise="ge", on its unlucky seeds 1, 4, 7: 60, 50, 70).
     solved_at = episodes_to_optimal_greedy("noisynet", 10, unlucky_seeds("noisynet", 10, 3), 300)
     assert sum(v is not None for v in solved_at.values()) >= 2, solved_at
 

@@ -35,7 +35,12 @@ def test_target_is_copied_exactly_every_target_update_period_steps():
 
 @pytest.mark.parametrize(
     "algorithm, noise",
-    [("noisynet", "independent"), ("noisynet", "factorized"), ("ge", "independent")],
+    [
+        ("noisynet", "independent"),
+        ("noisynet", "factorized"),
+        ("noisynet", "ge"),
+        ("ge", "independent"),
+    ],
 )
 def test_weights_are_resampled_at_each_act_and_the_mean_without_exploring(algorithm, noise):
     agent, env = chain_agent(algorithm, noise=noise)

@@ -47,6 +47,27 @@ def test_seed_alone_and_in_a_lockstep_batch_of_4_give_the_same_run(algorithm):
         assert torch.equal(a[0], b[1])  # bit for bit (the issue asks for 1e-4)
 
 
+VARIANTS = [
+    ("noisynet", {"noise": "factorized"}),
+    ("noisynet", {"noise": "ge"}),
+    ("bdqn", {"head_hidden_layer": False}),
+    ("ddpg-noisynet", {"noise": "ge"}),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "algorithm, config",
+    VARIANTS,
+    ids=[f"{a}-{'-'.join(map(str, c.values()))}" for a, c in VARIANTS],
+)
+def test_a_config_variant_gives_the_same_run_alone_and_in_a_lockstep_batch_of_4(algorithm, config):
+    alone_actions, alone = run_lockstep(algorithm, [3], LOCKSTEP_STEPS, config)
+    batch_actions, batch = run_lockstep(algorithm, [1, 3, 5, 6], LOCKSTEP_STEPS, config)
+    np.testing.assert_array_equal(alone_actions[:, 0], batch_actions[:, 1])
+    assert torch.equal(alone.online.phi[0], batch.online.phi[1])
+
+
 PER_SEED = [
     ("dqn", {"learning_rate": [1e-3, 3e-4], "epsilon": [0.1, 0.4]}),
     ("ge", {"sigma": [0.01, 0.1], "rho": [-4.0, -2.0]}),
