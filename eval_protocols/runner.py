@@ -260,7 +260,7 @@ def _shares_batches(protocol: Protocol, label: str) -> bool:
 # agent ("module:Class") counts 1.
 STEP_COST = {
     "dqn": 1.0,
-    "bdqn": 1.1,
+    "bdqn": 5.0,  # each head owns a hidden layer: ~6x dqn's weights
     "noisynet": 2.3,
     "ge": 2.5,
     "ddpg": 2.1,
