@@ -62,7 +62,7 @@ def test_more_seeds_cost_more():
 
 
 def test_a_costlier_algorithm_costs_more_and_an_outside_agent_counts_like_dqn():
-    costs = [expected_cost(make_job(algorithm=a)) for a in ("dqn", "bdqn", "noisynet", "ge")]
+    costs = [expected_cost(make_job(algorithm=a)) for a in ("dqn", "noisynet", "ge", "bdqn")]
     assert costs == sorted(costs) and len(set(costs)) == 4
     dqn = make_job()
     mine = Run("mine", "mine", "", "my_package:Agent", {})
@@ -107,7 +107,7 @@ def test_figure_2_starts_with_the_100_state_chain_and_ends_with_the_visits_proto
     names = ("fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128")
     jobs = schedule(j for name in names for j in plan(spec.load(name), tmp_path))
     first = [(j.protocol.name, j.members[0][0].label) for j in jobs[:2]]
-    assert first == [("fig2c-chain-n100", "ge"), ("fig2c-chain-n100", "noisynet")]
+    assert first == [("fig2c-chain-n100", "bdqn"), ("fig2b-chain-n50", "bdqn")]  # bdqn costs most
     assert {j.protocol.name for j in jobs[-2:]} == {"fig2d-visits-n128"}
 
 
@@ -125,7 +125,7 @@ def test_run_protocols_executes_the_jobs_of_all_protocols_longest_first(
     results = run_protocols(protocols, tmp_path, jobs=1, progress=False)
     every_job = [j for p in protocols for j in plan(p, tmp_path)]
     assert order == schedule(every_job) and len(order) == 4
-    assert (order[0].protocol.name, order[0].members[0][0].label) == ("tiny-chain", "ge")
+    assert (order[0].protocol.name, order[0].members[0][0].label) == ("tiny-chain-b", "bdqn")
     assert list(results) == ["tiny-chain-b", "tiny-chain"]
     assert set(results["tiny-chain"]) == {f"{a}/seed-{s}" for a in ("ge", "dqn") for s in range(3)}
 
