@@ -125,7 +125,7 @@ def test_ctrl_c_stops_a_sweep_within_5_s_with_one_line_and_a_rerun_finishes_it(
     time.sleep(0.5)
     assert not [pid for pid in workers if _alive(pid)]
     assert subprocess.run([*command, "--jobs", "2", "--no-progress"]).returncode == 0
-    run_protocol(spec.load(str(path)), tmp_path / "whole", progress=False)
+    run_protocol(spec.load(str(path)), tmp_path / "whole", jobs=2, progress=False)
     files = sorted(p.relative_to(out) for p in out.rglob("seed-*.csv"))
     assert files == sorted(
         p.relative_to(tmp_path / "whole") for p in (tmp_path / "whole").rglob("seed-*.csv")

@@ -13,7 +13,7 @@ from ge_agents.training import train_lockstep
 
 SEEDS = [0, 1]
 BALANCED, MAX_STEPS = 500, 50_000  # ddpg: a 10-episode mean return of 500 within 50k steps
-SPARSE_STEPS = 25_000  # ddpg-ge's budget on the sparse task
+SPARSE_STEPS = 15_000  # ddpg-ge's budget on the sparse task
 
 
 def best_mean(returns: list[float], width: int = 10) -> float:
@@ -66,9 +66,9 @@ def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
 
 
 @pytest.mark.slow
-def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_25k_steps(runs):
+def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_15k_steps(runs):
     # Measured when written: mean length of the first 20 episodes 9.4 and 20.6, of the last 20
-    # within 25k steps 647.5 and 665.9.
+    # within 15k steps 231.2 and 275.6.
     for seed, episodes in runs[("ddpg-ge", "SparseInvertedPendulum-v0")].items():
         lengths = np.array([n for n, _ in episodes])
         first, last = lengths[:20].mean(), lengths[-20:].mean()

@@ -30,16 +30,24 @@ def mean_width(agent):
         return float(agent.online.params()[2].mean())
 
 
+def width_after_20000_updates(config) -> float:
+    """The mean sigma_theta of a zero-target agent after 20,000 updates."""
+    torch.set_num_threads(1)
+    agent = zero_target_agent(config)
+    for _ in range(20_000):
+        agent.update()
+    return mean_width(agent)
+
+
 @pytest.mark.slow
 def test_the_default_keeps_mean_sigma_theta_below_0_4_over_20000_updates_where_the_flat_prior_exceeds_1():
     # Measured when this was written: the default 0.28, the flat prior 3.4 (its second hidden
     # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step).
-    widths = {}
-    for name, config in (("default", None), ("paper", PAPER)):
-        agent = zero_target_agent(config)
-        for _ in range(20_000):
-            agent.update()
-        widths[name] = mean_width(agent)
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(2) as pool:  # the two trainings side by side
+        default, paper = pool.map(width_after_20000_updates, [None, PAPER])
+    widths = {"default": default, "paper": paper}
     assert widths["default"] < 0.4, widths  # the mean of the prior stds is 0.356
     assert widths["paper"] > 1.0, widths
 
