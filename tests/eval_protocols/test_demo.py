@@ -22,6 +22,6 @@ def test_the_demo_shows_ge_solving_the_100_state_chain_where_dqn_does_not(tmp_pa
             run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")
         ]
         final[agent] = final_scores(np.stack(per_seed), protocol.metrics.window)
-    # Measured when this was written: GE 11.0 on all 4 seeds, DQN 0.11 to 2.08.
+    # Measured when this was written: GE 10.25, 10.25, 11.0, 10.9; DQN 0.108 on every seed.
     assert (final["ge"] >= 10).all(), final
     assert (final["dqn"] < 10).all(), final
