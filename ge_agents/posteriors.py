@@ -395,8 +395,13 @@ class IndependentLinear(DiracLinear):
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw a new held theta for the seeds whose index is in ``seeds``."""
-        for s in seeds.tolist():
-            self.held_eps[s].normal_(generator=generators[s])
+        _redraw(self.held_eps, seeds, generators)
+
+
+def _redraw(held_eps: torch.Tensor, seeds: torch.Tensor, generators) -> None:
+    """Redraw the held normals of the seeds whose index is in ``seeds``, each from its stream."""
+    for s in seeds.tolist():
+        held_eps[s].normal_(generator=generators[s])
 
 
 def _signed_sqrt(x: torch.Tensor) -> torch.Tensor:
@@ -486,8 +491,7 @@ class FactorizedLinear(DiracLinear):
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
         """Draw new held noise for the seeds whose index is in ``seeds``."""
-        for s in seeds.tolist():
-            self.held_eps[s].normal_(generator=generators[s])
+        _redraw(self.held_eps, seeds, generators)
 
 
 class GroupedLinear(DiracLinear):
