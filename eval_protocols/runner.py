@@ -58,7 +58,7 @@ from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_ag
 from eval_protocols.tuning import select
 from ge_agents import make_agent
 from ge_agents.config import PER_SEED_FIELDS, LearnerConfig
-from ge_agents.run_log import package_versions
+from ge_agents.run_log import package_versions, steps_per_second
 from ge_agents.training import Episode, result_row, train_lockstep, write_atomic
 from ge_envs.chain_mdp import episode_length
 
@@ -442,9 +442,8 @@ class RunRecorder:
         The speed counts each seed's steps (the batch runs S times as many); it is blank unless
         wall time is recorded, so reruns write the same bytes.
         """
-        steps, (last_steps, last_wall) = episode.env_steps, self.last_logged[i]
-        elapsed = episode.wall_s - last_wall
-        speed = round((steps - last_steps) / elapsed, 1) if elapsed > 0 else ""
+        steps = episode.env_steps
+        speed = steps_per_second(steps, episode.wall_s, self.last_logged[i])
         log = {
             "iteration": iteration,
             "env_steps": steps,

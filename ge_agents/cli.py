@@ -30,7 +30,13 @@ import torch
 import ge_envs
 from ge_agents.algorithms import ALGORITHMS, action_mismatch, make_agent
 from ge_agents.config import LearnerConfig
-from ge_agents.run_log import ScalarWriter, check_tensorboard, package_versions, write_training_log
+from ge_agents.run_log import (
+    ScalarWriter,
+    check_tensorboard,
+    package_versions,
+    steps_per_second,
+    write_training_log,
+)
 from ge_agents.training import (
     Episode,
     result_row,
@@ -170,12 +176,10 @@ class TrainingLog:
         count = episode.episode + 1
         if count % LOG_EVERY and count != self.episodes:
             return
-        last_steps, last_wall = self.last[seed]
-        elapsed = episode.wall_s - last_wall
         entry = {
             "episode": count,
             "env_steps": steps,
-            "env_steps_per_s": round((steps - last_steps) / elapsed, 1) if elapsed > 0 else "",
+            "env_steps_per_s": steps_per_second(steps, episode.wall_s, self.last[seed]),
             **self.agent.diagnostics(self.index[seed]),
         }
         self.entries[seed].append(entry)

@@ -27,6 +27,16 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def steps_per_second(env_steps: int, wall_s: float, last: tuple[int, float]) -> float | str:
+    """Env steps per second since ``last`` = (env steps, wall_s) of the previous log row.
+
+    Each seed's steps (a lockstep batch runs S times as many); "" if no time has passed.
+    """
+    last_steps, last_wall = last
+    elapsed = wall_s - last_wall
+    return round((env_steps - last_steps) / elapsed, 1) if elapsed > 0 else ""
+
+
 def check_tensorboard(flag: str = "--tensorboard") -> None:
     """Raise ``ValueError`` naming ``flag`` unless TensorBoard's writer can be imported."""
     try:
