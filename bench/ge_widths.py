@@ -63,6 +63,21 @@ CANDIDATES = {
         "ge",
         {"sigma": 0.001, "resample": "episode"},
     ),
+    "ge sigma 0.03": ("ge", {"sigma": 0.03}),
+    "ge sigma 0.03, theta per episode": ("ge", {"sigma": 0.03, "resample": "episode"}),
+    "ge default, no target noise": ("ge", {"target_noise": False}),
+    "ge prior 10, theta per episode": ("ge", {"prior_scale": 10.0, "resample": "episode"}),
+    "ge prior 10": ("ge", {"prior_scale": 10.0}),
+    "ge entropy 1e-3, theta per episode": ("ge", {"entropy_scale": 1e-3, "resample": "episode"}),
+    "ge prior 3, sigma 0.1, theta per episode, no target noise": (
+        "ge",
+        {"sigma": 0.1, "resample": "episode", "target_noise": False},
+    ),
+    "ge default, mean target action": ("ge", {"target_action": "mean"}),
+    "ge default, theta per episode, mean target action": (
+        "ge",
+        {"resample": "episode", "target_action": "mean"},
+    ),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }

@@ -14,6 +14,7 @@ PER_SEED_FIELDS = ("learning_rate", "epsilon", "sigma", "rho", "entropy_scale")
 """Fields that are data, not shapes: seeds trained in one lockstep batch may differ in them."""
 RESAMPLE_KINDS = ("step", "episode")
 OPTIMIZERS = ("adam", "sgd")
+TARGET_ACTIONS = ("sampled", "mean")
 
 
 def softplus_inverse(sigma: float) -> float:
@@ -82,6 +83,13 @@ class LearnerConfig:
     directly); None means ``learning_rate``."""
     target_noise: bool = True
     """GE: add the sigma * eps term to targets, x = r + gamma (Q_theta-(s', a') + sigma eps)."""
+    target_action: str = "sampled"
+    """GE: the target's a' is greedy w.r.t. the ``sampled`` Q_theta-_j(s'_j, .) itself
+    (Algorithm 2), or w.r.t. the ``mean`` of q_phi- and then valued under theta-_j (action
+    selection apart from evaluation, as in van Hasselt et al. 2016's Double DQN). The max over
+    sampled values is biased upward by about their spread, and the bias compounds over the
+    horizon: on the +1-on-termination tasks it lifts Q above any return, so reaching the goal
+    lowers the value (docs/ge-widths.md)."""
     num_heads: int = 10
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5
@@ -176,6 +184,7 @@ _RANGES = {
     "entropy_scale": (lambda v: v is None or v >= 0, "None or >= 0"),
     "prior_scale": (lambda v: v is None or v > 0, "None or > 0"),
     "optimizer": (lambda v: v in OPTIMIZERS, f"one of {OPTIMIZERS}"),
+    "target_action": (lambda v: v in TARGET_ACTIONS, f"one of {TARGET_ACTIONS}"),
     "scale_learning_rate": (lambda v: v is None or v > 0, "None or > 0"),
     "num_heads": (lambda v: v >= 1, ">= 1"),
     "mask_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),

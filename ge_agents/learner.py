@@ -257,6 +257,11 @@ class Learner:
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._noise_buffer = self._gradient = None
+        self._mean_target_action = (  # GE's Gaussian return reads target_action
+            self.config.target_action == "mean"
+            and self.returns.regularized
+            and self.returns.outputs_per_action == 1
+        )
         self.optimizer = make_optimizer(self.online.phi, self.config)
         self.buffer = ReplayBuffer(
             self.num_seeds, self.config.buffer_size, self.obs_dim, self.num_heads, self.action_dim
@@ -395,9 +400,17 @@ class Learner:
         )
 
     def _next_outputs(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
-        """The target network's outputs at s'_j under theta-_j ~ q_phi-, shape (S, B, K, A M)."""
+        """The target network's outputs at s'_j under theta-_j ~ q_phi-, shape (S, B, K, A M).
+
+        With ``target_action="mean"`` (GE) only a' 's output is kept, (S, B, K, 1), a' greedy
+        under the mean of q_phi-, so the return model's max over actions is that value.
+        """
         params = self.target.cached_params()
-        return self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
+        next_out = self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
+        if self._mean_target_action:
+            mean_out = self.target.q(params, batch["next_obs"], Noise.MEAN, None)
+            next_out = next_out.gather(-1, mean_out.argmax(dim=-1, keepdim=True))
+        return next_out
 
     def _inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """What the network reads for a minibatch: the observations."""

@@ -111,6 +111,7 @@ CONFIGS = {
     "ge-flat-prior": ("ge", {"prior_scale": None}),
     "ge-gaussian-prior": ("ge", {"prior_scale": 1.0}),
     "ge-no-target-noise": ("ge", {"prior_scale": None, "target_noise": False}),
+    "ge-mean-target-action": ("ge", {"target_action": "mean"}),
     "c51": ("c51", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
     "ge-categorical": ("ge-categorical", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
 }
@@ -188,6 +189,22 @@ def test_the_hand_derived_gradient_of_the_whole_loss_passes_gradcheck(name):
     assert torch.autograd.gradcheck(
         lambda p: HandDerivedLoss.apply(p, agent, batch, noise), [phi], eps=1e-6, atol=1e-7
     )
+
+
+@pytest.mark.parametrize("target_action", ["sampled", "mean"])
+def test_ge_targets_value_a_prime_under_theta_j_greedy_on_the_sample_or_the_mean(target_action):
+    agent, batch, noise = small_float64_agent("ge-mean-target-action")
+    agent._mean_target_action = target_action == "mean"
+    params = agent.target.params()
+    sampled = agent.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
+    mean = agent.target.q(params, batch["next_obs"], Noise.MEAN, None)
+    chooser = mean if target_action == "mean" else sampled
+    next_q = sampled.gather(-1, chooser.argmax(-1, keepdim=True))[..., 0]
+    next_q = next_q + noise.returns * agent.returns.sigmas  # the sigma eps sample of Z
+    bootstrap = agent.config.gamma * (1 - batch["terminated"])[..., None]
+    expected = batch["reward"][..., None] + bootstrap * next_q
+    torch.testing.assert_close(agent._td_target(batch, noise), expected)
+    assert (sampled.argmax(-1) != mean.argmax(-1)).any()  # the rules differ in this minibatch
 
 
 def test_the_sigmas_used_for_acting_follow_phi_after_every_update():
