@@ -187,6 +187,13 @@ def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rat
         _fused_adam(group, state, rate, rows)
 
 
+def _with_defaults(record: dict | list[dict]) -> dict | list[dict]:
+    """A saved config record with the fields added since it was saved at their defaults."""
+    if isinstance(record, list):
+        return [_with_defaults(r) for r in record]
+    return dataclasses.asdict(LearnerConfig.from_dict(record))
+
+
 def space_record(space: gym.Space) -> dict[str, Any]:
     """A ``Discrete`` or ``Box`` as plain values and tensors, loadable with ``weights_only``."""
     if isinstance(space, gym.spaces.Discrete):
@@ -633,7 +640,7 @@ class Learner:
         }
         if found != expected:
             raise ValueError(f"{path} holds {found}, this agent is {expected}")
-        if state["config"] != self._config_record():
+        if _with_defaults(state["config"]) != self._config_record():
             raise ValueError(f"{path} was saved with config {state['config']}")
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
