@@ -87,9 +87,9 @@ class LearnerConfig:
     """GE: the target's a' is greedy w.r.t. the ``sampled`` Q_theta-_j(s'_j, .) itself
     (Algorithm 2), or w.r.t. the ``mean`` of q_phi- and then valued under theta-_j (action
     selection apart from evaluation, as in van Hasselt et al. 2016's Double DQN). The max over
-    sampled values is biased upward by about their spread, and the bias compounds over the
-    horizon: on the +1-on-termination tasks it lifts Q above any return, so reaching the goal
-    lowers the value (docs/ge-widths.md)."""
+    sampled values is biased upward by about their spread, an optimism that compounds over the
+    horizon; on Sparse MountainCar it is what lets GE reach the goal at all: with ``mean`` it
+    reached it on none of 8 seeds (docs/ge-widths.md)."""
     num_heads: int = 10
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5
