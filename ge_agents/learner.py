@@ -187,11 +187,15 @@ def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rat
         _fused_adam(group, state, rate, rows)
 
 
-def _with_defaults(record: dict | list[dict]) -> dict | list[dict]:
-    """A saved config record with the fields added since it was saved at their defaults."""
+ADDED_FIELDS = {"target_action": "sampled"}
+"""Config fields added since the state format, each with the value that runs as before it."""
+
+
+def _with_added_fields(record: dict | list[dict]) -> dict | list[dict]:
+    """A saved config record, with the fields added since it was saved at their old values."""
     if isinstance(record, list):
-        return [_with_defaults(r) for r in record]
-    return dataclasses.asdict(LearnerConfig.from_dict(record))
+        return [_with_added_fields(r) for r in record]
+    return {**record, **{k: v for k, v in ADDED_FIELDS.items() if k not in record}}
 
 
 def space_record(space: gym.Space) -> dict[str, Any]:
@@ -640,7 +644,7 @@ class Learner:
         }
         if found != expected:
             raise ValueError(f"{path} holds {found}, this agent is {expected}")
-        if _with_defaults(state["config"]) != self._config_record():
+        if _with_added_fields(state["config"]) != self._config_record():
             raise ValueError(f"{path} was saved with config {state['config']}")
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])

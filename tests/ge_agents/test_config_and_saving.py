@@ -153,17 +153,19 @@ def test_the_training_log_entry_has_the_mean_abs_q_without_touching_the_random_s
     np.testing.assert_array_equal(*then)  # logging drew no random number
 
 
-def test_a_file_saved_before_a_config_field_existed_loads_with_the_fields_default(tmp_path):
+def test_a_file_saved_before_target_action_existed_loads_others_with_missing_fields_do_not(
+    tmp_path,
+):
     import torch
 
     agent, _ = chain_agent("ge")
     agent.save(tmp_path / "ge.pt")
     state = torch.load(tmp_path / "ge.pt", weights_only=True)
-    del state["config"]["target_action"]  # as a version before the field wrote it
+    del state["config"]["target_action"]  # as the version before the field wrote it
     torch.save(state, tmp_path / "older.pt")
     restored, _ = chain_agent("ge")
     restored.load(tmp_path / "older.pt")
-    state["config"]["sigma"] = 0.3  # a field it does have must still match
-    torch.save(state, tmp_path / "other.pt")
+    del state["config"]["head_hidden_layer"]  # older still: its noisynet meant another layer
+    torch.save(state, tmp_path / "oldest.pt")
     with pytest.raises(ValueError, match="was saved with config"):
-        restored.load(tmp_path / "other.pt")
+        restored.load(tmp_path / "oldest.pt")
