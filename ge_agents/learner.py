@@ -268,6 +268,7 @@ class Learner:
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._noise_buffer = self._gradient = None
+        self._mean_abs_q_cache: tuple = (None, None)
         self._mean_target_action = (  # GE's Gaussian return reads target_action
             self.config.target_action == "mean"
             and self.returns.regularized
@@ -576,6 +577,13 @@ class Learner:
         count = min(len(self.buffer), RECENT_STATES)
         if count == 0:
             return float("nan")
+        key = (self.env_steps, self.updates)  # one pass serves every seed's entry
+        if self._mean_abs_q_cache[0] != key:
+            self._mean_abs_q_cache = key, self._mean_abs_q_per_seed(count)
+        return float(self._mean_abs_q_cache[1][i])
+
+    def _mean_abs_q_per_seed(self, count: int) -> torch.Tensor:
+        """Every seed's mean |Q| under the mean theta over its last ``count`` transitions."""
         rows = (self.buffer.cursor - 1 - np.arange(count)) % self.buffer.storage.shape[1]
         batch = {
             key: torch.from_numpy(self.buffer.data[key][:, rows]) for key in ("obs", "action")
@@ -583,7 +591,7 @@ class Learner:
         if self.action_dim is None:
             batch["action"] = batch["action"].long()
         out = self.online.q(self.online.cached_params(), self._inputs(batch), Noise.MEAN, None)
-        return float(self.returns.values(out)[i].abs().mean())
+        return self.returns.values(out).abs().flatten(1).mean(dim=1)
 
     # ---- saving -------------------------------------------------------------------------------
 
@@ -650,6 +658,7 @@ class Learner:
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.env_steps, self.updates = state["counters"]
+        self._mean_abs_q_cache = (None, None)
         self.heads = state["heads"].numpy().copy()
         for rng, saved in zip(self.rngs, state["numpy_streams"], strict=True):
             rng.bit_generator.state = saved

@@ -153,6 +153,17 @@ def test_the_training_log_entry_has_the_mean_abs_q_without_touching_the_random_s
     np.testing.assert_array_equal(*then)  # logging drew no random number
 
 
+def test_each_seed_of_a_batch_logs_the_mean_abs_q_it_would_log_alone():
+    from tests.ge_agents.helpers import run_lockstep
+
+    _, batch = run_lockstep("ge", [0, 1, 2], 80, {"learning_starts": 50})
+    entries = [batch.diagnostics(i)["mean_abs_q"] for i in range(3)]
+    for i, seed in enumerate([0, 1, 2]):
+        _, alone = run_lockstep("ge", [seed], 80, {"learning_starts": 50})
+        assert entries[i] == pytest.approx(alone.diagnostics(0)["mean_abs_q"], rel=1e-6)
+    assert len(set(entries)) == 3
+
+
 def test_a_file_saved_before_target_action_existed_loads_others_with_missing_fields_do_not(
     tmp_path,
 ):
