@@ -85,12 +85,11 @@ def _improvement_lines(train: pd.DataFrame, protocol) -> list[str]:
         if base == label or base not in matrices:
             continue
         x, y = matrices[label], matrices[base]
-        if len(x) != len(y):
-            continue  # rliable pairs runs; unequal counts (failed runs) have no pairing
-        point, low, high = probability_of_improvement(x, y)
+        point, low, high = probability_of_improvement(x, y)  # every pair of runs, any counts
+        runs = f"{len(x)} runs each" if len(x) == len(y) else f"{len(x)} and {len(y)} runs"
         lines.append(
             f"P({label} > {base}) on the final windowed metric: {point:.3f} "
-            f"[{low:.3f}, {high:.3f}] (95% CI, {len(x)} runs each)"
+            f"[{low:.3f}, {high:.3f}] (95% CI, {runs})"
         )
     return ["", *lines] if lines else []
 

@@ -118,3 +118,23 @@ def test_score_matrices_export_runs_by_tasks():
     for build in (score_matrices, metrics_score_matrices):  # report's, and the folder-aware one
         matrices = build(frames, window=1)
         np.testing.assert_array_equal(matrices["ge"], [[2, 1], [6, 5]])
+
+
+def test_the_reports_probability_of_improvement_counts_every_pair_when_runs_differ_in_number():
+    import types
+
+    import pandas as pd
+
+    from eval_protocols.report import _improvement_lines
+
+    finals = {"ge": [0.5, 1.5], "ge-categorical": [1.0, 2.0, 3.0]}  # a ge run failed
+    rows = [
+        {"agent": agent, "seed": seed, "episode": 0, "metric": value, "phase": "train"}
+        for agent, values in finals.items()
+        for seed, value in enumerate(values)
+    ]
+    protocol = types.SimpleNamespace(metrics=types.SimpleNamespace(window=1))
+    (line,) = _improvement_lines(pd.DataFrame(rows), protocol)[1:]
+    # 5 of the 6 (ge-categorical, ge) pairs of runs improve: 1 > 0.5, 2 > both, 3 > both
+    assert line.startswith("P(ge-categorical > ge) on the final windowed metric: 0.833 [")
+    assert line.endswith("(95% CI, 3 and 2 runs)")
