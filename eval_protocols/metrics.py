@@ -285,7 +285,7 @@ def normalization_bounds(
         return None
     limit = 0
     if name in _TIME_LIMITED:
-        from eval_protocols.runner import horizon
+        from eval_protocols.horizons import horizon  # gymnasium, only where needed
 
         limit = horizon(env_id, dict(env_kwargs or {}))
     return NORMALIZATION_BOUNDS[name](limit)

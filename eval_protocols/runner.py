@@ -30,7 +30,6 @@ import copy
 import csv
 import dataclasses
 import hashlib
-import importlib
 import io
 import json
 import math
@@ -52,6 +51,7 @@ import yaml
 from tqdm.auto import tqdm
 
 import ge_envs
+from eval_protocols.horizons import horizon
 from eval_protocols.results import csv_text, results_text, run_dir, write_text_atomic
 from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
@@ -60,7 +60,6 @@ from ge_agents import make_agent
 from ge_agents.config import PER_SEED_FIELDS, LearnerConfig
 from ge_agents.run_log import package_versions, steps_per_second
 from ge_agents.training import Episode, result_row, train_lockstep, write_atomic
-from ge_envs.chain_mdp import episode_length
 
 MAX_LOCKSTEP = 8
 
@@ -267,24 +266,6 @@ STEP_COST = {
     "ddpg-noisynet": 3.7,
     "ddpg-ge": 3.9,
 }
-
-
-def horizon(env_id: str, env_kwargs: dict[str, Any]) -> int:
-    """The most steps an episode of ``env_id`` can take: its time limit (1 if it has none).
-
-    ``max_episode_steps`` in ``env_kwargs`` wins; the chain's limit is n + 9, which its
-    registration cannot state since it depends on ``n``. An env without a time limit (the
-    bandit: one pull per episode) counts one step.
-    """
-    if "max_episode_steps" in env_kwargs:
-        return int(env_kwargs["max_episode_steps"])
-    module, _, name = env_id.rpartition(":")
-    if name == "ChainMDP-v0":
-        return episode_length(int(env_kwargs.get("n", 10)))
-    if module:
-        importlib.import_module(module)  # registers the namespaced ID, as gym.make would
-    gym.register_envs(ge_envs)
-    return gym.spec(name).max_episode_steps or 1
 
 
 def expected_cost(job: Job) -> float:

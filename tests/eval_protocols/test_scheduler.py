@@ -7,7 +7,8 @@ import pytest
 import eval_protocols.runner as runner
 from eval_protocols import spec
 from eval_protocols.cli import main
-from eval_protocols.runner import Job, expected_cost, horizon, plan, run_protocols, schedule
+from eval_protocols.horizons import horizon
+from eval_protocols.runner import Job, expected_cost, plan, run_protocols, schedule
 from eval_protocols.spec import Run
 from tests.eval_protocols.test_runner import csv_bytes
 
