@@ -10,8 +10,10 @@ every measured step includes a gradient step. One torch thread, denormals flushe
 
 The floor of a configuration is what one of its lockstep steps cannot avoid, timed here on its
 own shapes: its bare batched matrix products (online and target forward, dW and dx per layer;
-twice as many for Gaussian and factorized layers, whose noise path is a second product) plus its
-standard normals (one per-seed draw into a reused buffer). Efficiency = floor / step time.
+twice as many for GE's and the factorized layers, whose variance or noise path is a second
+product; once for NoisyNet's independent layer, which draws its weights and multiplies once;
+only the blocks of Bootstrapped DQN's block-diagonal output layer) plus its standard normals
+(one per-seed draw into a reused buffer). Efficiency = floor / step time.
 
 Goals: with 8 seeds, ``ge`` >= 5x SB3 DQN's env-steps/s at efficiency >= 0.6 and ``dqn`` >= 12x
 at efficiency >= 0.5; with one seed, ``dqn`` >= 2.5x SB3 and ``ge`` >= 1.2x.
@@ -27,6 +29,7 @@ import torch
 
 import ge_envs
 from ge_agents import make_agent
+from ge_agents.posteriors import GroupedLinear, IndependentLinear
 from ge_agents.training import train_lockstep
 
 WARMUP = 500
@@ -118,13 +121,23 @@ def layer_products(seeds: int, n_in: int, n_out: int, first: bool) -> float:
     return total
 
 
+def layer_floor(seeds: int, layer, first: bool) -> float:
+    """Seconds of one layer's unavoidable products, as the layer computes them.
+
+    A block-diagonal ``GroupedLinear`` is its blocks' products; GE's and the factorized layer
+    carry a second product path (the variances, the noise); the independent layer draws its
+    weights and multiplies once.
+    """
+    if isinstance(layer, GroupedLinear):
+        return layer_products(seeds * layer.groups, layer.group_in, layer.group_out, first)
+    paths = 2 if layer.scale_shapes() and not isinstance(layer, IndependentLinear) else 1
+    return paths * layer_products(seeds, layer.in_features, layer.out_features, first)
+
+
 def product_floor(agent) -> float:
     """Seconds of one step's bare batched products on the agent's layer shapes."""
-    return sum(
-        layer_products(agent.num_seeds, layer.in_features, layer.out_features, i == 0)
-        * (2 if layer.scale_shapes() else 1)  # a noisy layer's second product path
-        for i, layer in enumerate(agent.online.layers)
-    )
+    layers = agent.online.layers
+    return sum(layer_floor(agent.num_seeds, layer, i == 0) for i, layer in enumerate(layers))
 
 
 def normal_floor(agent) -> float:
