@@ -84,12 +84,12 @@ class LearnerConfig:
     target_noise: bool = True
     """GE: add the sigma * eps term to targets, x = r + gamma (Q_theta-(s', a') + sigma eps)."""
     target_action: str = "sampled"
-    """GE: the target's a' is greedy w.r.t. the ``sampled`` Q_theta-_j(s'_j, .) itself
-    (Algorithm 2), or w.r.t. the ``mean`` of q_phi- and then valued under theta-_j (action
+    """GE and ge-categorical: the target's a' is greedy w.r.t. the ``sampled`` Q_theta-_j(s'_j, .)
+    itself (Algorithm 2), or w.r.t. the ``mean`` of q_phi- and then valued under theta-_j (action
     selection apart from evaluation, as in van Hasselt et al. 2016's Double DQN). The max over
     sampled values is biased upward by about their spread, an optimism that compounds over the
-    horizon; on Sparse MountainCar it is what lets GE reach the goal at all: with ``mean`` it
-    reached it on none of 8 seeds (docs/ge-widths.md)."""
+    horizon; on Sparse MountainCar GE found the goal through it: with ``mean`` no seed of 8
+    reached it in its last 20 episodes (docs/ge-widths.md). ``ddpg-ge`` takes a' = pi-(s')."""
     num_heads: int = 10
     """Bootstrapped DQN's ensemble size K (Osband et al. 2016)."""
     mask_prob: float = 0.5

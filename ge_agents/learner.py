@@ -268,12 +268,6 @@ class Learner:
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._noise_buffer = self._gradient = None
-        self._mean_abs_q_cache: tuple = (None, None)
-        self._mean_target_action = (  # GE's Gaussian return reads target_action
-            self.config.target_action == "mean"
-            and self.returns.regularized
-            and self.returns.outputs_per_action == 1
-        )
         self.optimizer = make_optimizer(self.online.phi, self.config)
         self.buffer = ReplayBuffer(
             self.num_seeds, self.config.buffer_size, self.obs_dim, self.num_heads, self.action_dim
@@ -284,6 +278,13 @@ class Learner:
         self._start_episodes(np.arange(self.num_seeds))
 
     _check_spaces = staticmethod(_check_spaces)
+    _mean_abs_q_cache: tuple = (None, None)
+    """((env_steps, updates), every seed's mean |Q|) of the last training log entry."""
+
+    @property
+    def _mean_target_action(self) -> bool:
+        """Whether the target's a' is greedy on the mean of q_phi- (GE's ``target_action``)."""
+        return self.config.target_action == "mean" and self.returns.regularized
 
     # ---- acting -------------------------------------------------------------------------------
 
@@ -414,14 +415,16 @@ class Learner:
     def _next_outputs(self, batch: dict[str, torch.Tensor], noise: StepNoise) -> torch.Tensor:
         """The target network's outputs at s'_j under theta-_j ~ q_phi-, shape (S, B, K, A M).
 
-        With ``target_action="mean"`` (GE) only a' 's output is kept, (S, B, K, 1), a' greedy
-        under the mean of q_phi-, so the return model's max over actions is that value.
+        With ``target_action="mean"`` only a' 's outputs are kept, (S, B, K, M), a' greedy under
+        the mean of q_phi-, so the return model's choice among actions is a' itself.
         """
         params = self.target.cached_params()
         next_out = self.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
         if self._mean_target_action:
             mean_out = self.target.q(params, batch["next_obs"], Noise.MEAN, None)
-            next_out = next_out.gather(-1, mean_out.argmax(dim=-1, keepdim=True))
+            best = self.returns.values(mean_out).argmax(dim=-1, keepdim=True)  # (S, B, K, 1)
+            per_action = self.returns.outputs_per_action
+            next_out = next_out.gather(-1, best * per_action + torch.arange(per_action))
         return next_out
 
     def _inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -164,6 +164,21 @@ def test_each_seed_of_a_batch_logs_the_mean_abs_q_it_would_log_alone():
     assert len(set(entries)) == 3
 
 
+def test_the_logged_mean_abs_q_follows_every_step_and_a_load(tmp_path):
+    agent, env = chain_agent("ge", learning_starts=50)
+    run_steps(agent, env, 60)
+    agent.save(tmp_path / "seed-0.pt")
+    other, other_env = chain_agent("ge", learning_starts=50, seed=1)
+    run_steps(other, other_env, 60)
+    first = other.diagnostics()["mean_abs_q"]
+    assert other.diagnostics()["mean_abs_q"] == first  # nothing moved: the same entry
+    other.load(tmp_path / "seed-0.pt")  # the same step counts, another network
+    loaded = other.diagnostics()["mean_abs_q"]
+    assert loaded != first
+    run_steps(other, other_env, 1)
+    assert other.diagnostics()["mean_abs_q"] != loaded
+
+
 def test_a_file_saved_before_target_action_existed_loads_others_with_missing_fields_do_not(
     tmp_path,
 ):

@@ -114,6 +114,10 @@ CONFIGS = {
     "ge-mean-target-action": ("ge", {"target_action": "mean"}),
     "c51": ("c51", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
     "ge-categorical": ("ge-categorical", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
+    "ge-categorical-mean-target-action": (
+        "ge-categorical",
+        {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0, "target_action": "mean"},
+    ),
 }
 
 
@@ -194,7 +198,7 @@ def test_the_hand_derived_gradient_of_the_whole_loss_passes_gradcheck(name):
 @pytest.mark.parametrize("target_action", ["sampled", "mean"])
 def test_ge_targets_value_a_prime_under_theta_j_greedy_on_the_sample_or_the_mean(target_action):
     agent, batch, noise = small_float64_agent("ge-mean-target-action")
-    agent._mean_target_action = target_action == "mean"
+    agent.config = agent.config.replace(target_action=target_action)
     params = agent.target.params()
     sampled = agent.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
     mean = agent.target.q(params, batch["next_obs"], Noise.MEAN, None)
@@ -205,6 +209,19 @@ def test_ge_targets_value_a_prime_under_theta_j_greedy_on_the_sample_or_the_mean
     expected = batch["reward"][..., None] + bootstrap * next_q
     torch.testing.assert_close(agent._td_target(batch, noise), expected)
     assert (sampled.argmax(-1) != mean.argmax(-1)).any()  # the rules differ in this minibatch
+
+
+def test_ge_categoricals_mean_target_action_projects_the_mean_greedy_actions_law():
+    agent, batch, noise = small_float64_agent("ge-categorical-mean-target-action")
+    params, returns, atoms = agent.target.params(), agent.returns, agent.returns.num_atoms
+    sampled = agent.target.q(params, batch["next_obs"], Noise.SAMPLE, None, noise.target)
+    mean = agent.target.q(params, batch["next_obs"], Noise.MEAN, None)
+    best = returns.values(mean).argmax(-1)  # (S, B, K)
+    logits = sampled.unflatten(-1, (-1, atoms))  # (S, B, K, A, M)
+    chosen = logits.gather(-2, best[..., None, None].expand(*best.shape, 1, atoms))[..., 0, :]
+    expected = returns.td_target(batch["reward"], batch["terminated"], 0.99, chosen, None)
+    torch.testing.assert_close(agent._td_target(batch, noise), expected)
+    assert (returns.values(sampled).argmax(-1) != best).any()
 
 
 def test_the_sigmas_used_for_acting_follow_phi_after_every_update():
