@@ -63,8 +63,10 @@ class LearnerConfig:
     for DQN; or ``ge``, GE's layer: std softplus(rho), a fresh theta per minibatch element (local
     reparameterization), means from PyTorch's init, so that ``noisynet`` is exactly GE without the
     KL term and the targets' sigma eps (the paper's Section 5)."""
-    resample: str = "step"
-    """When acting draws theta ~ q: every ``step`` (Algorithm 2) or once per ``episode``."""
+    resample: str | int = "step"
+    """When acting draws theta ~ q: every ``step`` (Algorithm 2), once per ``episode``, or an
+    integer k: at the start of each episode and after every k steps in it (theta held for k
+    steps; docs/ge-widths.md measures k = 20 on the sparse tasks)."""
     entropy_scale: float | None = None
     """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
     the replay size (the minibatch estimate of eq. (7) divided by |B|)."""
@@ -180,7 +182,10 @@ _RANGES = {
     "epsilon": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "sigma": (lambda v: v > 0, "> 0"),
     "noise": (lambda v: v in NOISE_KINDS, f"one of {NOISE_KINDS}"),
-    "resample": (lambda v: v in RESAMPLE_KINDS, f"one of {RESAMPLE_KINDS}"),
+    "resample": (
+        lambda v: v in RESAMPLE_KINDS if isinstance(v, str) else v >= 1,
+        f"one of {RESAMPLE_KINDS} or an integer >= 1",
+    ),
     "entropy_scale": (lambda v: v is None or v >= 0, "None or >= 0"),
     "prior_scale": (lambda v: v is None or v > 0, "None or > 0"),
     "optimizer": (lambda v: v in OPTIMIZERS, f"one of {OPTIMIZERS}"),

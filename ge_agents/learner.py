@@ -275,6 +275,7 @@ class Learner:
         self.env_steps, self.updates = 0, 0
         self._loss_sums, self._loss_counts = np.zeros(self.num_seeds), np.zeros(self.num_seeds)
         self.heads = np.zeros(self.num_seeds, dtype=np.int64)
+        self.episode_steps = np.zeros(self.num_seeds, dtype=np.int64)
         self._start_episodes(np.arange(self.num_seeds))
 
     _check_spaces = staticmethod(_check_spaces)
@@ -292,14 +293,14 @@ class Learner:
         """Theta for acting: the mean in evaluation, else a fresh or an episode-held draw."""
         if not explore:
             return Noise.MEAN
-        return Noise.HELD if self.config.resample == "episode" else Noise.SAMPLE
+        return Noise.SAMPLE if self.config.resample == "step" else Noise.HELD
 
     @torch.no_grad()
     def q_values(self, obs, explore: bool = True) -> np.ndarray:
         """Action values the acting rule reads, shape (S, A) (or (A,) unbatched).
 
-        With ``explore=True`` they come from theta ~ q (held for the episode if
-        ``resample="episode"``) and, for an ensemble, the episode's head; with ``explore=False``
+        With ``explore=True`` they come from theta ~ q (held for the episode, or k steps, unless
+        ``resample="step"``) and, for an ensemble, the episode's head; with ``explore=False``
         from the mean of q (and the mean of the heads). Draws noise only when exploring.
         """
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
@@ -331,12 +332,21 @@ class Learner:
         return actions if self.batched else int(actions[0])
 
     def _start_episodes(self, seeds: np.ndarray) -> None:
-        """Draw each listed seed's head (ensemble) and held theta (``resample="episode"``)."""
+        """Draw each listed seed's head (ensemble) and held theta (``resample`` not "step")."""
         if self.algorithm.ensemble:
             for s in seeds:
                 self.heads[s] = self.rngs[s].integers(self.num_heads)
-        if self.config.resample == "episode":
+        if self.config.resample != "step":
             self.online.resample(torch.as_tensor(seeds), self.generators)
+        if isinstance(self.config.resample, int):
+            self.episode_steps[seeds] = 0
+
+    def _hold_ends(self, done: np.ndarray) -> np.ndarray:
+        """The seeds, not at an episode's end, whose theta has been held ``resample`` steps."""
+        hold = self.config.resample
+        if not isinstance(hold, int):
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(~done & (self.episode_steps % hold == 0))
 
     # ---- learning -----------------------------------------------------------------------------
 
@@ -358,9 +368,14 @@ class Learner:
             mask=mask,
         )
         self.env_steps += 1
+        if isinstance(self.config.resample, int):  # steps since theta was drawn count
+            self.episode_steps += 1
         done = np.logical_or(terminated, truncated).reshape(S)
         if done.any():
             self._start_episodes(np.flatnonzero(done))
+        redraw = self._hold_ends(done)
+        if redraw.size:
+            self.online.resample(torch.as_tensor(redraw), self.generators)
 
     def _entropy_scale(self) -> torch.Tensor:
         """Per seed (S,), the weight of -KL(q || p) in GE's loss: ``entropy_scale``, or 1 / |B|."""
@@ -614,6 +629,7 @@ class Learner:
             "batched": self.batched,
             "counters": [self.env_steps, self.updates],
             "heads": torch.from_numpy(self.heads.copy()),
+            "episode_steps": torch.from_numpy(self.episode_steps.copy()),
             "numpy_streams": [rng.bit_generator.state for rng in self.rngs],
             "torch_streams": [g.get_state() for g in self.generators],
             "online": self.online.state_dict(),
@@ -663,6 +679,8 @@ class Learner:
         self.env_steps, self.updates = state["counters"]
         self._mean_abs_q_cache = (None, None)
         self.heads = state["heads"].numpy().copy()
+        if "episode_steps" in state:  # files of earlier versions: only held-theta steps need it
+            self.episode_steps = state["episode_steps"].numpy().copy()
         for rng, saved in zip(self.rngs, state["numpy_streams"], strict=True):
             rng.bit_generator.state = saved
         for generator, saved in zip(self.generators, state["torch_streams"], strict=True):

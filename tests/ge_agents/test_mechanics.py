@@ -78,6 +78,41 @@ def test_resample_episode_holds_theta_within_an_episode_and_redraws_at_its_end()
     assert not np.allclose(agent.q_values(obs), first)
 
 
+def test_resample_k_holds_theta_for_k_steps_of_an_episode_and_redraws_at_its_start():
+    agent, env = chain_agent("ge", resample=3, learning_starts=10**6)
+    obs, _ = env.reset(seed=0)
+    draws = [agent.q_values(obs)]
+    for step in range(1, 8):  # the episode ends after step 5: a fresh theta and count
+        agent.observe(obs, 0, 0.0, obs, False, step == 5)
+        draws.append(agent.q_values(obs))
+    changed = [not np.array_equal(a, b) for a, b in zip(draws, draws[1:], strict=False)]
+    # redrawn after step 3 (held for 3 steps) and step 5 (the episode's end); 6, 7 hold
+    assert changed == [False, False, True, False, True, False, False]
+
+
+def test_resample_k_is_per_seed_in_a_lockstep_batch():
+    import gymnasium as gym
+
+    from ge_agents import make_agent
+
+    env = gym.make("ChainMDP-v0", n=10)
+    agent = make_agent(
+        "ge",
+        env.observation_space,
+        env.action_space,
+        {"resample": 2, "learning_starts": 10**6},
+        seed=[0, 1],
+    )
+    obs = np.stack([env.reset(seed=0)[0]] * 2)
+    before = agent.q_values(obs)
+    agent.observe(obs, [0, 0], [0.0, 0.0], obs, [False, False], [True, False])  # seed 0 ends
+    after = agent.q_values(obs)
+    assert not np.array_equal(after[0], before[0]) and np.array_equal(after[1], before[1])
+    agent.observe(obs, [0, 0], [0.0, 0.0], obs, [False, False], [False, False])
+    again = agent.q_values(obs)  # seed 1 has held 2 steps, seed 0 one step of its episode
+    assert np.array_equal(again[0], after[0]) and not np.array_equal(again[1], after[1])
+
+
 def test_bdqn_head_is_fixed_within_an_episode_and_redrawn_at_its_end():
     agent, env = chain_agent("bdqn", learning_starts=10**6)
     obs, _ = env.reset(seed=0)

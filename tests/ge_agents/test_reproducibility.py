@@ -52,6 +52,7 @@ VARIANTS = [
     ("noisynet", {"noise": "ge"}),
     ("bdqn", {"head_hidden_layer": False}),
     ("ddpg-noisynet", {"noise": "ge"}),
+    ("ge", {"resample": 7, "target_action": "mean"}),
 ]
 
 
