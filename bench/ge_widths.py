@@ -78,6 +78,8 @@ CANDIDATES = {
         "ge",
         {"resample": "episode", "target_action": "mean"},
     ),
+    "ge default, theta held 20 steps": ("ge", {"resample": 20}),
+    "ge default, theta held 50 steps": ("ge", {"resample": 50}),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }

@@ -66,7 +66,8 @@ class LearnerConfig:
     resample: str | int = "step"
     """When acting draws theta ~ q: every ``step`` (Algorithm 2), once per ``episode``, or an
     integer k: at the start of each episode and after every k steps in it (theta held for k
-    steps; docs/ge-widths.md measures k = 20 on the sparse tasks)."""
+    steps). Holding it for 20 steps is GE's best on Sparse MountainCar, not on Sparse Acrobot
+    (docs/ge-widths.md)."""
     entropy_scale: float | None = None
     """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
     the replay size (the minibatch estimate of eq. (7) divided by |B|)."""

@@ -37,6 +37,7 @@ def test_unknown_field_is_an_error_naming_it_and_the_allowed_fields():
         ("noise", "gaussian", r"noise' must be one of \('independent', 'factorized', 'ge'\)"),
         ("head_hidden_layer", "yes", "head_hidden_layer' must be of type bool"),
         ("resample", "never", "resample' must be one of"),
+        ("resample", 0, "resample' must be one of"),
         ("gamma", 1.5, r"gamma' must be in \[0, 1\]"),
         ("sigma", 0.0, "sigma' must be > 0"),
         ("target_noise", 1, "target_noise' must be of type bool"),
