@@ -79,7 +79,6 @@ CANDIDATES = {
         {"resample": "episode", "target_action": "mean"},
     ),
     "ge default, theta held 20 steps": ("ge", {"resample": 20}),
-    "ge default, theta held 50 steps": ("ge", {"resample": 50}),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }
