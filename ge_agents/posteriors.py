@@ -539,8 +539,7 @@ class GroupedLinear(DiracLinear):
         self, loc: Params, scale: Params, x: torch.Tensor, noise: Noise, eps
     ) -> torch.Tensor:
         """Return block k of x times block k's weight, plus the bias, (S, B, K out_k)."""
-        out = torch.bmm(self._by_group(x), self._weights(loc))
-        return self._by_seed(out).add_(loc["bias"])
+        return self.sample_forward(loc, scale, x, eps)[0]  # theta = phi whatever the noise
 
     def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
         """The ``SAMPLE`` pass (theta = phi) and what ``sample_backward`` needs: (out, saved)."""
