@@ -338,15 +338,19 @@ class Learner:
                 self.heads[s] = self.rngs[s].integers(self.num_heads)
         if self.config.resample != "step":
             self.online.resample(torch.as_tensor(seeds), self.generators)
-        if isinstance(self.config.resample, int):
-            self.episode_steps[seeds] = 0
 
-    def _hold_ends(self, done: np.ndarray) -> np.ndarray:
-        """The seeds, not at an episode's end, whose theta has been held ``resample`` steps."""
+    def _end_holds(self, done: np.ndarray) -> None:
+        """``resample=k``: redraw the theta of the seeds that have held it k steps of an episode.
+
+        Counts each seed's steps of its episode; an episode just begun counts 0 (it drew anew).
+        """
         hold = self.config.resample
         if not isinstance(hold, int):
-            return np.zeros(0, dtype=np.int64)
-        return np.flatnonzero(~done & (self.episode_steps % hold == 0))
+            return
+        self.episode_steps = np.where(done, 0, self.episode_steps + 1)
+        due = np.flatnonzero(~done & (self.episode_steps % hold == 0))
+        if due.size:
+            self.online.resample(torch.as_tensor(due), self.generators)
 
     # ---- learning -----------------------------------------------------------------------------
 
@@ -368,14 +372,10 @@ class Learner:
             mask=mask,
         )
         self.env_steps += 1
-        if isinstance(self.config.resample, int):  # steps since theta was drawn count
-            self.episode_steps += 1
         done = np.logical_or(terminated, truncated).reshape(S)
         if done.any():
             self._start_episodes(np.flatnonzero(done))
-        redraw = self._hold_ends(done)
-        if redraw.size:
-            self.online.resample(torch.as_tensor(redraw), self.generators)
+        self._end_holds(done)
 
     def _entropy_scale(self) -> torch.Tensor:
         """Per seed (S,), the weight of -KL(q || p) in GE's loss: ``entropy_scale``, or 1 / |B|."""
