@@ -29,7 +29,10 @@ EPISODES, WINDOW = 200, 20
 SPARSE_TASKS = ("SparseCartPole-v0", "SparseMountainCar-v0", "SparseAcrobot-v0")
 CHAINS = (10, 50, 100)
 PAPER_GE = {"prior_scale": None, "sigma": 0.1}  # flat prior and the first author's sigma
-# label -> (algorithm, config); the GE rows vary the paper's GE one option at a time
+# label -> (algorithm, config); the GE rows vary the paper's GE one option at a time. Every GE row
+# acts with a fresh theta each step (Algorithm 2) unless its label says otherwise, so "ge default"
+# is today's default prior and sigma with the per-step acting that was the default until acting
+# held theta 10 steps ("ge default, theta held 10 steps" is today's default).
 CANDIDATES = {
     "ge paper (Adam, flat prior)": ("ge", PAPER_GE),
     "ge Adam lr 1e-4": ("ge", {**PAPER_GE, "learning_rate": 1e-4}),
@@ -79,6 +82,9 @@ CANDIDATES = {
         {"resample": "episode", "target_action": "mean"},
     ),
     "ge default, theta held 20 steps": ("ge", {"resample": 20}),
+    "ge default, theta held 10 steps": ("ge", {"resample": 10}),
+    "ge default, theta held 5 steps": ("ge", {"resample": 5}),
+    "ge default, theta held 15 steps": ("ge", {"resample": 15}),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }
@@ -110,6 +116,8 @@ def run(task: str, label: str, num_seeds: int = 3, rescale: bool = False) -> dic
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
     algorithm, config = CANDIDATES[label]
+    if algorithm == "ge":
+        config = {"resample": "step", **config}
     if task.startswith("ChainMDP"):
         n = int(task.split("n=")[1])
         seeds, make = chain_seeds(n, num_seeds), lambda: gym.make("ChainMDP-v0", n=n)

@@ -6,12 +6,12 @@ name       Z_theta(s, a)         q_phi(theta)                    acting
 dqn        point                 Dirac                           epsilon-greedy
 noisynet   point                 Gaussian, Fortunato's: sigma    argmax, theta ~ q each step
                                  learned, one theta per pass
-ge         Gaussian N(Q, sigma)  Gaussian, sigma = softplus(rho)  argmax, theta ~ q each step
-                                 one theta per element
+ge         Gaussian N(Q, sigma)  Gaussian, sigma = softplus(rho)  argmax, theta ~ q held
+                                 one theta per element           10 steps (paper: each step)
 bdqn       point                 ensemble of K heads, each with  one head per episode
                                  its own last hidden layer
 c51        categorical, M atoms  Dirac                           epsilon-greedy on the mean
-ge-categ.  categorical, M atoms  Gaussian, as ge                 argmax of the mean, theta ~ q
+ge-categ.  categorical, M atoms  Gaussian, as ge                 argmax of the mean, as ge
 =========  ====================  ==============================  ==========================
 
 ``ge-categorical`` is the paper's open question ("relax the Gaussian assumption on return
@@ -24,7 +24,8 @@ with a deterministic actor pi(s): ``ddpg`` (Dirac critic, Gaussian action noise)
 What makes GE differ from NoisyNet with ``noise="ge"`` is one line of the table below: its
 return model is ``GaussianReturn``, whose loss is the Gaussian NLL minus H(q_phi) / |B| (eq. (7))
 and whose targets carry the sigma * eps sample of Z (Algorithm 2, line 10); NoisyNet's point
-return drops both (the paper's unification, Section 5). By default NoisyNet's q_phi is also
+return drops both (the paper's unification, Section 5); and by default GE holds each theta it
+acts with for ``GE_HOLD`` steps, where NoisyNet draws one every step. NoisyNet's q_phi is also
 the one Fortunato et al. (2018) define, a second line: ``IndependentLinear``, the std learned
 directly, one theta per forward pass of the minibatch, their initialisation.
 
@@ -58,6 +59,11 @@ NOISY_LAYERS = {
     "ge": GaussianLinear,
 }
 """NoisyNet's q_phi for each ``LearnerConfig.noise``: Fortunato et al.'s two, or GE's."""
+GE_HOLD = 10
+"""Steps GE acts with one theta ~ q (Algorithm 2 draws one every step, ``resample="step"``).
+A fresh theta each step dithers, and a sparse reward needs a sampled policy followed long
+enough to reach it; on Sparse MountainCar and Sparse Acrobot 10 was the one hold of 5, 10, 15
+and 20 that matched DQN on both (docs/ge-widths.md)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +83,9 @@ class Algorithm:
     """Continuous actions: the network is the critic Q_theta(s, a) of a deterministic actor."""
     action_noise: bool = False
     """Actor-critic acting: add Gaussian noise to pi(s) (else act with pi(s) itself)."""
+    resample: str | int = "step"
+    """When acting draws theta ~ q unless ``LearnerConfig.resample`` says: ``step``, or an
+    integer k (held for k steps of an episode)."""
     paper: str = ""
 
     def __reduce__(self):
@@ -106,6 +115,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         "ge",
         layer=lambda c: GaussianLinear,
         returns=lambda c: GaussianReturn(c.sigma, noisy_targets=c.target_noise),
+        resample=GE_HOLD,
         paper="Tang & Agrawal 2018, Exploration by Distributional RL, Algorithm 2",
     ),
     "bdqn": Algorithm(
@@ -126,6 +136,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         "ge-categorical",
         layer=lambda c: GaussianLinear,
         returns=lambda c: CategoricalReturn(c.num_atoms, c.v_min, c.v_max, regularized=True),
+        resample=GE_HOLD,
         paper="Tang & Agrawal 2018, conclusion: GE with the Gaussian Z relaxed to a categorical",
     ),
     "ddpg": Algorithm(

@@ -63,11 +63,13 @@ class LearnerConfig:
     for DQN; or ``ge``, GE's layer: std softplus(rho), a fresh theta per minibatch element (local
     reparameterization), means from PyTorch's init, so that ``noisynet`` is exactly GE without the
     KL term and the targets' sigma eps (the paper's Section 5)."""
-    resample: str | int = "step"
+    resample: str | int | None = None
     """When acting draws theta ~ q: every ``step`` (Algorithm 2), once per ``episode``, or an
     integer k: at the start of each episode and after every k steps in it (theta held for k
-    steps). Holding it for 20 steps is GE's best on Sparse MountainCar, not on Sparse Acrobot
-    (docs/ge-widths.md)."""
+    steps). None means the algorithm's own (``Algorithm.resample``): ``ge`` and
+    ``ge-categorical`` hold theta 10 steps, ``noisynet`` draws it every step (Fortunato et al.
+    2018). GE's 10 was chosen on Sparse MountainCar and Sparse Acrobot, where a fresh theta
+    every step dithers and longer holds stall Acrobot (docs/ge-widths.md)."""
     entropy_scale: float | None = None
     """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
     the replay size (the minibatch estimate of eq. (7) divided by |B|)."""
@@ -184,8 +186,8 @@ _RANGES = {
     "sigma": (lambda v: v > 0, "> 0"),
     "noise": (lambda v: v in NOISE_KINDS, f"one of {NOISE_KINDS}"),
     "resample": (
-        lambda v: v in RESAMPLE_KINDS if isinstance(v, str) else v >= 1,
-        f"one of {RESAMPLE_KINDS} or an integer >= 1",
+        lambda v: v is None or (v in RESAMPLE_KINDS if isinstance(v, str) else v >= 1),
+        f"None, one of {RESAMPLE_KINDS} or an integer >= 1",
     ),
     "entropy_scale": (lambda v: v is None or v >= 0, "None or >= 0"),
     "prior_scale": (lambda v: v is None or v > 0, "None or > 0"),

@@ -287,13 +287,18 @@ class Learner:
         """Whether the target's a' is greedy on the mean of q_phi- (GE's ``target_action``)."""
         return self.config.target_action == "mean" and self.returns.regularized
 
+    @property
+    def resample(self) -> str | int:
+        """When acting draws theta: the config's ``resample``, else the algorithm's own."""
+        return self.algorithm.resample if self.config.resample is None else self.config.resample
+
     # ---- acting -------------------------------------------------------------------------------
 
     def _acting_noise(self, explore: bool) -> Noise:
         """Theta for acting: the mean in evaluation, else a fresh or an episode-held draw."""
         if not explore:
             return Noise.MEAN
-        return Noise.SAMPLE if self.config.resample == "step" else Noise.HELD
+        return Noise.SAMPLE if self.resample == "step" else Noise.HELD
 
     @torch.no_grad()
     def q_values(self, obs, explore: bool = True) -> np.ndarray:
@@ -336,7 +341,7 @@ class Learner:
         if self.algorithm.ensemble:
             for s in seeds:
                 self.heads[s] = self.rngs[s].integers(self.num_heads)
-        if self.config.resample != "step":
+        if self.resample != "step":
             self.online.resample(torch.as_tensor(seeds), self.generators)
 
     def _end_holds(self, done: np.ndarray) -> None:
@@ -344,7 +349,7 @@ class Learner:
 
         Counts each seed's steps of its episode; an episode just begun counts 0 (it drew anew).
         """
-        hold = self.config.resample
+        hold = self.resample
         if not isinstance(hold, int):
             return
         self.episode_steps = np.where(done, 0, self.episode_steps + 1)

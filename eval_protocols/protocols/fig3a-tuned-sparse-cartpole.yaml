@@ -2,9 +2,9 @@
 # search"), on tuning seeds 100-104 that are never reported, then evaluated at the chosen point
 # on seeds 0-4. Grids: the learning rate (the paper's 1e-3, 1e-4) and each agent's exploration
 # parameters: GE rho (initial weight std softplus(rho): -7 -> 9e-4, -4 -> 0.018, -1 -> 0.31),
-# sigma and how long acting holds theta (every step, or 20 steps: GE's best on Sparse
-# MountainCar, docs/ge-widths.md); NoisyNet rho; DQN epsilon. Choice: the highest mean final windowed training metric.
-# Full budget: 10 iterations of 20 episodes per run; 140 tuning runs and 15 evaluation runs.
+# sigma and how long acting holds theta (every step as Algorithm 2, the default 10 steps, or 20:
+# GE's best on Sparse MountainCar alone, docs/ge-widths.md); NoisyNet rho; DQN epsilon. Choice: the highest mean final windowed training metric.
+# Full budget: 10 iterations of 20 episodes per run; 180 tuning runs and 15 evaluation runs.
 name: fig3a-tuned-sparse-cartpole
 description: Figure 3a, Sparse CartPole, each agent tuned
 env: {id: SparseCartPole-v0}
@@ -18,7 +18,7 @@ metrics: {window: 20}
 tune:
   seeds: [100, 101, 102, 103, 104]
   grid:
-    ge: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0], sigma: [0.1, 0.01], resample: [step, 20]}
+    ge: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0], sigma: [0.1, 0.01], resample: [step, 10, 20]}
     noisynet: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0, -1.0]}
     dqn: {learning_rate: [1.0e-3, 1.0e-4], epsilon: [0.05, 0.1, 0.2]}
   select: highest-final-mean

@@ -43,7 +43,7 @@ def test_target_is_copied_exactly_every_target_update_period_steps():
     ],
 )
 def test_weights_are_resampled_at_each_act_and_the_mean_without_exploring(algorithm, noise):
-    agent, env = chain_agent(algorithm, noise=noise)
+    agent, env = chain_agent(algorithm, noise=noise, resample="step")
     obs, _ = env.reset(seed=0)
     explored = [agent.q_values(obs) for _ in range(3)]
     assert not np.allclose(explored[0], explored[1]) and not np.allclose(explored[1], explored[2])
@@ -65,6 +65,22 @@ def test_mean_network_is_the_known_linear_function_of_its_mu():
     expected = np.arange(20.0).reshape(10, 2)[:3].sum(axis=0) + [0.5, -0.5]
     np.testing.assert_allclose(agent.q_values(obs, explore=False), expected)
     assert agent.act(obs, explore=False) == 1
+
+
+@pytest.mark.parametrize(
+    "algorithm, hold", [("ge", 10), ("ge-categorical", 10), ("noisynet", "step")]
+)
+def test_by_default_ge_holds_theta_10_steps_and_noisynet_draws_it_every_step(algorithm, hold):
+    agent, env = chain_agent(algorithm, learning_starts=10**6)
+    assert agent.config.resample is None and agent.resample == hold
+    obs, _ = env.reset(seed=0)
+    draws = [agent.q_values(obs)]
+    for _ in range(12):
+        agent.observe(obs, 0, 0.0, obs, False, False)
+        draws.append(agent.q_values(obs))
+    changed = [not np.array_equal(a, b) for a, b in zip(draws, draws[1:], strict=False)]
+    expected = [True] * 12 if hold == "step" else [step % 10 == 0 for step in range(1, 13)]
+    assert changed == expected
 
 
 def test_resample_episode_holds_theta_within_an_episode_and_redraws_at_its_end():

@@ -1,4 +1,4 @@
-"""GE against DQN on Sparse Acrobot, and GE's acting rules on Sparse MountainCar (2 seeds, 200
+"""GE against DQN at their defaults on Sparse MountainCar and Sparse Acrobot (2 seeds, 200
 episodes)."""
 
 import multiprocessing
@@ -15,15 +15,13 @@ from ge_agents.training import train_lockstep
 SEEDS, EPISODES, WINDOW = [0, 1], 200, 20
 
 
-def train(algorithm: str, env_id: str, config: dict | None = None) -> list[list[float]]:
-    """Each seed's paper metric per training episode (the defaults, but for ``config``)."""
+def train(algorithm: str, env_id: str) -> list[list[float]]:
+    """Each seed's paper metric per training episode, at the algorithm's defaults."""
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
     envs = [gym.make(env_id) for _ in SEEDS]
-    agent = make_agent(
-        algorithm, envs[0].observation_space, envs[0].action_space, config, seed=SEEDS
-    )
+    agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, seed=SEEDS)
     metrics = {seed: [] for seed in SEEDS}
 
     def record(episode):
@@ -37,9 +35,10 @@ def train(algorithm: str, env_id: str, config: dict | None = None) -> list[list[
 
 
 JOBS = {  # the two longest first, so that the pool of two ends soonest
-    "ge acrobot": ("ge", "SparseAcrobot-v0", None),
-    "ge held 20 mountaincar": ("ge", "SparseMountainCar-v0", {"resample": 20}),
-    "dqn acrobot": ("dqn", "SparseAcrobot-v0", None),
+    "ge acrobot": ("ge", "SparseAcrobot-v0"),
+    "dqn acrobot": ("dqn", "SparseAcrobot-v0"),
+    "ge mountaincar": ("ge", "SparseMountainCar-v0"),
+    "dqn mountaincar": ("dqn", "SparseMountainCar-v0"),
 }
 
 
@@ -57,19 +56,20 @@ def final(metrics) -> list[float]:
 
 
 @pytest.mark.slow
-def test_ge_final_windowed_metric_on_sparse_acrobot_is_within_5_percent_of_dqns(runs):
-    # The metric is minus the episode length (higher is better). Measured when this was
-    # written: GE -115.4, DQN -111.2. The paper's GE (flat prior, sigma 0.1) scored -498 on these
-    # seeds: its widths had grown to a mean sigma_theta of 32.
-    ge, dqn = (np.mean(final(runs[f"{a} acrobot"])) for a in ("ge", "dqn"))
-    assert ge >= 1.05 * dqn, (ge, dqn)
+def test_ge_goal_rate_on_sparse_mountaincar_is_at_least_dqns(runs):
+    # Goal rate of the last 20 episodes, mean over the seeds. Measured when this was written:
+    # GE 0.80 (0.6, 1.0), DQN 0.55 (1.0, 0.1). With a fresh theta every step (Algorithm 2) GE
+    # scored 0.0 on these seeds: dithering never builds the car's momentum, ten steps of one
+    # sampled policy can. Over seeds 0-7 (bench/ge_widths.py): GE 0.46, DQN 0.38.
+    ge, dqn = (np.mean(final(runs[f"{a} mountaincar"])) for a in ("ge", "dqn"))
+    assert ge >= dqn and ge > 0, (ge, dqn)
 
 
 @pytest.mark.slow
-def test_holding_theta_20_steps_reaches_the_goal_of_sparse_mountaincar_on_both_seeds(runs):
-    # Goal rate of the last 20 episodes, per seed. Measured when this was written: 1.0 and 0.15;
-    # with a fresh theta every step (the default) 0.0 and 0.0 on these seeds, and 0.059 over
-    # seeds 0-15 (bench/ge_widths.py), where holding theta gives 0.653 and DQN 0.369. Dithering
-    # never builds the car's momentum; twenty steps of one sampled policy can.
-    held = final(runs["ge held 20 mountaincar"])
-    assert min(held) > 0 and np.mean(held) >= 0.5, held
+def test_ge_final_windowed_metric_on_sparse_acrobot_is_within_2_percent_of_dqns(runs):
+    # The metric is minus the episode length (higher is better). Measured when this was
+    # written: GE -111.9 (-128.8, -95.05), DQN -111.2 (-115.45, -106.9); over seeds 0-7 GE
+    # -110.2, DQN -113.5. The paper's GE (flat prior, sigma 0.1) scored -498 on these seeds:
+    # its widths had grown to a mean sigma_theta of 32.
+    ge, dqn = (np.mean(final(runs[f"{a} acrobot"])) for a in ("ge", "dqn"))
+    assert ge >= 1.02 * dqn, (ge, dqn)
