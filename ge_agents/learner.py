@@ -20,7 +20,11 @@ Deviations from the paper, each with its reason:
 4. GE's default prior over theta is N(0, c^2 / fan_in) (``prior_scale`` c = 3), not eq. (7)'s
    flat prior, and its default sigma is 0.01: under Adam the flat prior lets the widths of
    weights the output ignores grow without bound, and GE then loses to DQN on the sparse tasks
-   (docs/ge-widths.md). ``prior_scale=None, sigma=0.1`` is the paper's algorithm.
+   (docs/ge-widths.md). ``prior_scale=None, sigma=0.1, resample="step"`` is the paper's
+   algorithm.
+6. GE acts with each sampled theta for 10 steps of an episode where Algorithm 2 draws one every
+   step (``resample``): a fresh theta each step dithers, and on Sparse MountainCar it reached
+   the goal on 1 of 16 seeds (held 10 steps: 11; DQN: 9) (docs/ge-widths.md).
 5. Bootstrapped DQN's loss is the mean squared TD error over the minibatch's (transition, head)
    pairs whose mask is 1, so the shared torso's gradient is the mean over those pairs of each
    pair's gradient: the sum of what the heads pass back, where Osband et al. (2016) scale that
