@@ -22,15 +22,16 @@ Deviations from the paper, each with its reason:
    weights the output ignores grow without bound, and GE then loses to DQN on the sparse tasks
    (docs/ge-widths.md). ``prior_scale=None, sigma=0.1, resample="step"`` is the paper's
    algorithm.
-6. GE acts with each sampled theta for 10 steps of an episode where Algorithm 2 draws one every
-   step (``resample``): a fresh theta each step dithers, and on Sparse MountainCar it reached
-   the goal on 1 of 16 seeds (held 10 steps: 11; DQN: 9) (docs/ge-widths.md).
 5. Bootstrapped DQN's loss is the mean squared TD error over the minibatch's (transition, head)
    pairs whose mask is 1, so the shared torso's gradient is the mean over those pairs of each
    pair's gradient: the sum of what the heads pass back, where Osband et al. (2016) scale that
    sum by 1 / K. Adam's per-entry normalisation cancels a constant factor, so under Adam both
    take the same steps (up to Adam's epsilon); under ``optimizer="sgd"`` the torso would move K
    times as far here.
+6. GE acts with each sampled theta for 10 steps of an episode where Algorithm 2 draws one every
+   step (``resample``): with a fresh theta each step it dithers, and on Sparse MountainCar 1 of
+   16 seeds reached the goal in its last 20 episodes (held 10 steps: 11; DQN: 9;
+   docs/ge-widths.md).
 
 The gradient step does not use autograd: the loss's gradient is derived by hand, layer by layer
 (``QNetwork.sample_backward``), which spares autograd's bookkeeping; ``loss`` keeps the
