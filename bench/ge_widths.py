@@ -85,6 +85,8 @@ CANDIDATES = {
     "ge default, theta held 10 steps": ("ge", {"resample": 10}),
     "ge default, theta held 5 steps": ("ge", {"resample": 5}),
     "ge default, theta held 15 steps": ("ge", {"resample": 15}),
+    "ge default, theta held 8 steps": ("ge", {"resample": 8}),
+    "ge default, theta held 12 steps": ("ge", {"resample": 12}),
     "ge default, theta held 10 steps, mean target action": (
         "ge",
         {"resample": 10, "target_action": "mean"},

@@ -62,8 +62,8 @@ NOISY_LAYERS = {
 GE_HOLD = 10
 """Steps GE acts with one theta ~ q (Algorithm 2 draws one every step, ``resample="step"``).
 A fresh theta each step dithers, and a sparse reward needs a sampled policy followed long
-enough to reach it; on Sparse MountainCar and Sparse Acrobot 10 was the one hold of 5, 10, 15
-and 20 that matched DQN on both (docs/ge-widths.md)."""
+enough to reach it; on Sparse MountainCar and Sparse Acrobot 10 was the one hold of 5, 8, 10,
+12, 15 and 20 that matched DQN on both over eight seeds (docs/ge-widths.md)."""
 
 
 @dataclass(frozen=True)
