@@ -144,8 +144,11 @@ def normal_floor(agent) -> float:
     """Seconds of one step's standard normals: the gradient step's and acting's, per seed."""
     per_seed = agent.online.noise_size(BATCH) + agent.target.noise_size(BATCH)
     per_seed += BATCH * agent.num_heads if agent.returns.noisy else 0
-    if agent.config.resample == "step":
+    hold = agent.config.resample
+    if hold == "step":
         per_seed += agent.online.noise_size(1)
+    elif isinstance(hold, int) and agent.online.params()[2].numel():  # one normal per weight,
+        per_seed += agent.online.params()[2].shape[-1] // hold  # once per hold
     if per_seed == 0:
         return 0.0
     buffer = torch.empty(agent.num_seeds, per_seed)

@@ -196,11 +196,34 @@ ADDED_FIELDS = {"target_action": "sampled"}
 """Config fields added since the state format, each with the value that runs as before it."""
 
 
+def _with_acting_hold(config: LearnerConfig, algorithm: Algorithm) -> LearnerConfig:
+    """``config`` with ``resample`` None made the algorithm's own (GE: theta held 10 steps).
+
+    The agent, its saved files and its run records then say what it does.
+    """
+    if config.resample is not None:
+        return config
+    return config.replace(resample=algorithm.resample)
+
+
 def _with_added_fields(record: dict | list[dict]) -> dict | list[dict]:
     """A saved config record, with the fields added since it was saved at their old values."""
     if isinstance(record, list):
         return [_with_added_fields(r) for r in record]
     return {**record, **{k: v for k, v in ADDED_FIELDS.items() if k not in record}}
+
+
+def _differing_fields(saved: dict | list[dict], own: dict | list[dict]) -> str:
+    """Each config field whose saved value is not this agent's, as "field: saved != own"."""
+    saved, own = (r if isinstance(r, list) else [r] for r in (saved, own))
+    if len(saved) != len(own):
+        return f"configs for {len(saved)} seeds != {len(own)}"
+    pairs = {}
+    for a, b in zip(saved, own, strict=True):
+        for k in sorted(a.keys() | b.keys()):
+            if a.get(k, "missing") != b.get(k, "missing"):
+                pairs[k] = (a.get(k, "missing"), b.get(k, "missing"))
+    return ", ".join(f"{k}: {x!r} != {y!r}" for k, (x, y) in pairs.items())
 
 
 def space_record(space: gym.Space) -> dict[str, Any]:
@@ -245,7 +268,8 @@ class Learner:
         batched: bool,
     ):
         self.seeds = [int(s) for s in seeds]
-        self.seed_configs = list(config) if isinstance(config, Sequence) else [config] * len(seeds)
+        configs = list(config) if isinstance(config, Sequence) else [config] * len(seeds)
+        self.seed_configs = [_with_acting_hold(c, algorithm) for c in configs]
         if len(self.seed_configs) != len(self.seeds):
             raise ValueError(f"{len(self.seed_configs)} configs for {len(self.seeds)} seeds")
         self.algorithm, self.config = algorithm, shared_config(self.seed_configs)
@@ -292,18 +316,13 @@ class Learner:
         """Whether the target's a' is greedy on the mean of q_phi- (GE's ``target_action``)."""
         return self.config.target_action == "mean" and self.returns.regularized
 
-    @property
-    def resample(self) -> str | int:
-        """When acting draws theta: the config's ``resample``, else the algorithm's own."""
-        return self.algorithm.resample if self.config.resample is None else self.config.resample
-
     # ---- acting -------------------------------------------------------------------------------
 
     def _acting_noise(self, explore: bool) -> Noise:
         """Theta for acting: the mean in evaluation, else a fresh or an episode-held draw."""
         if not explore:
             return Noise.MEAN
-        return Noise.SAMPLE if self.resample == "step" else Noise.HELD
+        return Noise.SAMPLE if self.config.resample == "step" else Noise.HELD
 
     @torch.no_grad()
     def q_values(self, obs, explore: bool = True) -> np.ndarray:
@@ -346,7 +365,7 @@ class Learner:
         if self.algorithm.ensemble:
             for s in seeds:
                 self.heads[s] = self.rngs[s].integers(self.num_heads)
-        if self.resample != "step":
+        if self.config.resample != "step":
             self.online.resample(torch.as_tensor(seeds), self.generators)
 
     def _end_holds(self, done: np.ndarray) -> None:
@@ -354,7 +373,7 @@ class Learner:
 
         Counts each seed's steps of its episode; an episode just begun counts 0 (it drew anew).
         """
-        hold = self.resample
+        hold = self.config.resample
         if not isinstance(hold, int):
             return
         self.episode_steps = np.where(done, 0, self.episode_steps + 1)
@@ -681,8 +700,10 @@ class Learner:
         }
         if found != expected:
             raise ValueError(f"{path} holds {found}, this agent is {expected}")
-        if _with_added_fields(state["config"]) != self._config_record():
-            raise ValueError(f"{path} was saved with config {state['config']}")
+        saved, own = _with_added_fields(state["config"]), self._config_record()
+        if saved != own:
+            differ = _differing_fields(saved, own)
+            raise ValueError(f"{path} was saved with other config values: {differ}")
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])

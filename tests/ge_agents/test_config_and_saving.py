@@ -194,5 +194,19 @@ def test_a_file_saved_before_target_action_existed_loads_others_with_missing_fie
     restored.load(tmp_path / "older.pt")
     del state["config"]["head_hidden_layer"]  # older still: its noisynet meant another layer
     torch.save(state, tmp_path / "oldest.pt")
-    with pytest.raises(ValueError, match="was saved with config"):
+    with pytest.raises(ValueError, match="other config values: head_hidden_layer: 'missing'"):
         restored.load(tmp_path / "oldest.pt")
+
+
+def test_a_file_saved_when_ge_drew_theta_every_step_loads_so_and_names_the_field_otherwise(
+    tmp_path,
+):
+    from ge_agents import load_agent
+
+    agent, _ = chain_agent("ge", resample="step")  # what files before the hold recorded
+    agent.save(tmp_path / "step.pt")
+    assert load_agent(tmp_path / "step.pt").config.resample == "step"
+    default, _ = chain_agent("ge")
+    assert default.config.resample == 10
+    with pytest.raises(ValueError, match="other config values: resample: 'step' != 10$"):
+        default.load(tmp_path / "step.pt")

@@ -72,7 +72,7 @@ def test_mean_network_is_the_known_linear_function_of_its_mu():
 )
 def test_by_default_ge_holds_theta_10_steps_and_noisynet_draws_it_every_step(algorithm, hold):
     agent, env = chain_agent(algorithm, learning_starts=10**6)
-    assert agent.config.resample is None and agent.resample == hold
+    assert agent.config.resample == hold  # resolved from the config's None
     obs, _ = env.reset(seed=0)
     draws = [agent.q_values(obs)]
     for _ in range(12):
