@@ -319,7 +319,7 @@ class Learner:
     # ---- acting -------------------------------------------------------------------------------
 
     def _acting_noise(self, explore: bool) -> Noise:
-        """Theta for acting: the mean in evaluation, else a fresh or an episode-held draw."""
+        """Theta for acting: the mean in evaluation, else a fresh or a held draw (``resample``)."""
         if not explore:
             return Noise.MEAN
         return Noise.SAMPLE if self.config.resample == "step" else Noise.HELD
