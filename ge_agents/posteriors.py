@@ -14,7 +14,8 @@ thetas (``Noise``):
   sampling the outputs samples theta exactly and costs out, not in x out, normals. NoisyNet's
   layers (``IndependentLinear``, ``FactorizedLinear``) draw one theta per seed per pass, for the
   whole minibatch, as Fortunato et al. (2018) do.
-- ``HELD``: the theta last drawn by ``resample`` (acting with theta held for an episode, or k steps).
+- ``HELD``: the theta last drawn by ``resample`` (acting with theta held for an episode, or for
+  k steps).
 
 The three Gaussian layers differ as the papers define them:
 
