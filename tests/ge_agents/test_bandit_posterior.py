@@ -134,12 +134,15 @@ def test_ge_regret_against_exact_thompson_sampling(fixed_means):
     | agent                                         | example means | random means |
     |-----------------------------------------------|---------------|--------------|
     | exact Thompson sampling (1000 runs)           | 18.9 +- 13.4  | 16.3 +- 11.3 |
-    | GE, 1 step of lr 1e-2 per pull, from pull 10  | 79.4 +- 24.5  | 92.0 +- 50.6 |
-    | GE, 3 steps of lr 0.1 per pull, from pull 1   | 20.2 +- 9.5   | 17.6 +- 10.1 |
+    | GE, 1 step of lr 1e-2 per pull, from pull 10  | 83.8 +- 28.3  | 93.7 +- 50.4 |
+    | GE, 3 steps of lr 0.1 per pull, from pull 1   | 22.4 +- 12.7  | 17.2 +- 7.5  |
 
-    One small step per pull lags the posterior: after 300 pulls q's std is 2.98x (2.87x) the
-    posterior's, the median over runs and arms, so GE goes on exploring: 4.2x (5.6x) exact TS's
-    regret. Three steps of 0.1 keep q's std at 1.00x (1.01x) and the regret at 1.07x (1.08x). A
+    One small step per pull lags the posterior: after 300 pulls q's std is 2.99x (2.89x) the
+    posterior's, the median over runs and arms, so GE goes on exploring: 4.4x (5.7x) exact TS's
+    regret. Three steps of 0.1 keep q's std at 1.01x (1.02x) and the regret at 1.19x (1.06x).
+    (Each pull is an episode, so GE's held theta is drawn anew for every pull: Thompson
+    sampling either way; these are the default's numbers, within 11% of resample="step"'s:
+    79.4, 92.0, 20.2, 17.6.) A
     uniform agent's regret on the example means is 150; an agent that lags as the first does,
     or does not learn, fails the last assert.
     """
