@@ -147,8 +147,8 @@ def normal_floor(agent) -> float:
     hold = agent.config.resample
     if hold == "step":
         per_seed += agent.online.noise_size(1)
-    elif isinstance(hold, int) and agent.online.params()[2].numel():  # one normal per weight,
-        per_seed += agent.online.params()[2].shape[-1] // hold  # once per hold
+    elif isinstance(hold, int):  # a held theta: one normal per Gaussian weight, once per hold
+        per_seed += agent.online.params()[2].shape[-1] // hold
     if per_seed == 0:
         return 0.0
     buffer = torch.empty(agent.num_seeds, per_seed)

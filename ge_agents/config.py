@@ -66,10 +66,9 @@ class LearnerConfig:
     resample: str | int | None = None
     """When acting draws theta ~ q: every ``step`` (Algorithm 2), once per ``episode``, or an
     integer k: at the start of each episode and after every k steps in it (theta held for k
-    steps). None means the algorithm's own (``Algorithm.resample``): ``ge`` and
-    ``ge-categorical`` hold theta 10 steps, ``noisynet`` draws it every step (Fortunato et al.
-    2018). GE's 10 was chosen on Sparse MountainCar and Sparse Acrobot, where a fresh theta
-    every step dithers and longer holds stall Acrobot (docs/ge-widths.md)."""
+    steps). None means the algorithm's own (``Algorithm.resample``), resolved when the agent is
+    built: ``ge`` and ``ge-categorical`` hold theta ``algorithms.GE_HOLD`` = 10 steps (why there),
+    ``noisynet`` draws it every step (Fortunato et al. 2018)."""
     entropy_scale: float | None = None
     """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
     the replay size (the minibatch estimate of eq. (7) divided by |B|)."""

@@ -221,8 +221,9 @@ def _differing_fields(saved: dict | list[dict], own: dict | list[dict]) -> str:
     pairs = {}
     for a, b in zip(saved, own, strict=True):
         for k in sorted(a.keys() | b.keys()):
-            if a.get(k, "missing") != b.get(k, "missing"):
-                pairs[k] = (a.get(k, "missing"), b.get(k, "missing"))
+            values = a.get(k, "missing"), b.get(k, "missing")
+            if values[0] != values[1]:
+                pairs[k] = values
     return ", ".join(f"{k}: {x!r} != {y!r}" for k, (x, y) in pairs.items())
 
 

@@ -67,18 +67,22 @@ def test_mean_network_is_the_known_linear_function_of_its_mu():
     assert agent.act(obs, explore=False) == 1
 
 
+def redraws(agent, obs, steps: int, episode_ends_after: int | None = None) -> list[bool]:
+    """After each of ``steps`` observed steps, whether the acting values changed (a new theta)."""
+    draws = [agent.q_values(obs)]
+    for step in range(1, steps + 1):
+        agent.observe(obs, 0, 0.0, obs, False, step == episode_ends_after)
+        draws.append(agent.q_values(obs))
+    return [not np.array_equal(a, b) for a, b in zip(draws, draws[1:], strict=False)]
+
+
 @pytest.mark.parametrize(
     "algorithm, hold", [("ge", 10), ("ge-categorical", 10), ("noisynet", "step")]
 )
 def test_by_default_ge_holds_theta_10_steps_and_noisynet_draws_it_every_step(algorithm, hold):
     agent, env = chain_agent(algorithm, learning_starts=10**6)
     assert agent.config.resample == hold  # resolved from the config's None
-    obs, _ = env.reset(seed=0)
-    draws = [agent.q_values(obs)]
-    for _ in range(12):
-        agent.observe(obs, 0, 0.0, obs, False, False)
-        draws.append(agent.q_values(obs))
-    changed = [not np.array_equal(a, b) for a, b in zip(draws, draws[1:], strict=False)]
+    changed = redraws(agent, env.reset(seed=0)[0], 12)
     expected = [True] * 12 if hold == "step" else [step % 10 == 0 for step in range(1, 13)]
     assert changed == expected
 
@@ -96,12 +100,8 @@ def test_resample_episode_holds_theta_within_an_episode_and_redraws_at_its_end()
 
 def test_resample_k_holds_theta_for_k_steps_of_an_episode_and_redraws_at_its_start():
     agent, env = chain_agent("ge", resample=3, learning_starts=10**6)
-    obs, _ = env.reset(seed=0)
-    draws = [agent.q_values(obs)]
-    for step in range(1, 8):  # the episode ends after step 5: a fresh theta and count
-        agent.observe(obs, 0, 0.0, obs, False, step == 5)
-        draws.append(agent.q_values(obs))
-    changed = [not np.array_equal(a, b) for a, b in zip(draws, draws[1:], strict=False)]
+    # the episode ends after step 5: a fresh theta and count
+    changed = redraws(agent, env.reset(seed=0)[0], 7, episode_ends_after=5)
     # redrawn after step 3 (held for 3 steps) and step 5 (the episode's end); 6, 7 hold
     assert changed == [False, False, True, False, True, False, False]
 
