@@ -30,9 +30,10 @@ SPARSE_TASKS = ("SparseCartPole-v0", "SparseMountainCar-v0", "SparseAcrobot-v0")
 CHAINS = (10, 50, 100)
 PAPER_GE = {"prior_scale": None, "sigma": 0.1}  # flat prior and the first author's sigma
 # label -> (algorithm, config); the GE rows vary the paper's GE one option at a time. Every GE row
-# acts with a fresh theta each step (Algorithm 2) unless its label says otherwise, so "ge default"
-# is today's default prior and sigma with the per-step acting that was the default until acting
-# held theta 10 steps ("ge default, theta held 10 steps" is today's default).
+# acts with a fresh theta each step (Algorithm 2) and gives every layer the prior of prior_scale
+# unless its label says otherwise, so that each label keeps measuring what it measured when its
+# rows were written: "ge default" is the prior and sigma of today's default with per-step acting
+# and one prior for all layers; "ge hidden prior 0.3, theta held 10 steps" is today's default.
 CANDIDATES = {
     "ge paper (Adam, flat prior)": ("ge", PAPER_GE),
     "ge Adam lr 1e-4": ("ge", {**PAPER_GE, "learning_rate": 1e-4}),
@@ -91,6 +92,13 @@ CANDIDATES = {
         "ge",
         {"resample": 10, "target_action": "mean"},
     ),
+    **{
+        f"ge hidden prior {c:g}, theta held 10 steps": (
+            "ge",
+            {"resample": 10, "hidden_prior_scale": c},
+        )
+        for c in (0.3, 1.0, 0.1)
+    },
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }
@@ -123,7 +131,7 @@ def run(task: str, label: str, num_seeds: int = 3, rescale: bool = False) -> dic
     gym.register_envs(ge_envs)
     algorithm, config = CANDIDATES[label]
     if algorithm == "ge":
-        config = {"resample": "step", **config}
+        config = {"resample": "step", "hidden_prior_scale": None, **config}
     if task.startswith("ChainMDP"):
         n = int(task.split("n=")[1])
         seeds, make = chain_seeds(n, num_seeds), lambda: gym.make("ChainMDP-v0", n=n)

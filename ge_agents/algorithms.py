@@ -49,7 +49,7 @@ import torch
 
 from ge_agents.actor_critic import ActorCriticLearner
 from ge_agents.config import LearnerConfig
-from ge_agents.learner import Learner, space_from_record
+from ge_agents.learner import Learner, space_from_record, with_added_fields
 from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear, IndependentLinear
 from ge_agents.returns import CategoricalReturn, GaussianReturn, PointReturn
 
@@ -244,7 +244,7 @@ def load_agent(path) -> Learner:
         state["algorithm"],
         space_from_record(state["observation_space"]),
         space_from_record(state["action_space"]),
-        state["config"],
+        with_added_fields(state["config"]),
         seed=seeds if state["batched"] else seeds[0],
     )
     agent.load(path)

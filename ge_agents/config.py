@@ -78,6 +78,14 @@ class LearnerConfig:
     2015, Bayes by Backprop). It bounds every width by its prior's. ``None`` is the paper's flat
     prior, exactly eq. (7): under Adam the widths of weights the output ignores then grow without
     bound. The default 3 was chosen with ``sigma`` by this package's measurements
+    (docs/ge-widths.md). With ``hidden_prior_scale`` set, c is the output layer's alone."""
+    hidden_prior_scale: float | None = 0.3
+    """c of the hidden layers' prior N(0, c^2 / fan_in) under GE's Gaussian prior, where
+    ``prior_scale`` is then the output layer's; None gives every layer ``prior_scale``. Ignored
+    with the flat prior. With c = 3 for every layer the hidden layers' widths sit near their
+    prior's, 3 times PyTorch's init scale, their noise drowns the features, and on Sparse Acrobot
+    runs stalled with one live unit in the second hidden layer; with 0.3 the hidden layers are
+    nearly deterministic, the output layer's widths explore, and no seed of sixteen stalled
     (docs/ge-widths.md)."""
     optimizer: str = "adam"
     """``adam`` (first author's code), or ``sgd``: phi <- phi - alpha grad, as Algorithm 2 writes
@@ -190,6 +198,7 @@ _RANGES = {
     ),
     "entropy_scale": (lambda v: v is None or v >= 0, "None or >= 0"),
     "prior_scale": (lambda v: v is None or v > 0, "None or > 0"),
+    "hidden_prior_scale": (lambda v: v is None or v > 0, "None or > 0"),
     "optimizer": (lambda v: v in OPTIMIZERS, f"one of {OPTIMIZERS}"),
     "target_action": (lambda v: v in TARGET_ACTIONS, f"one of {TARGET_ACTIONS}"),
     "scale_learning_rate": (lambda v: v is None or v > 0, "None or > 0"),

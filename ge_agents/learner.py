@@ -192,7 +192,7 @@ def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rat
         _fused_adam(group, state, rate, rows)
 
 
-ADDED_FIELDS = {"target_action": "sampled"}
+ADDED_FIELDS = {"target_action": "sampled", "hidden_prior_scale": None}
 """Config fields added since the state format, each with the value that runs as before it."""
 
 
@@ -206,10 +206,10 @@ def _with_acting_hold(config: LearnerConfig, algorithm: Algorithm) -> LearnerCon
     return config.replace(resample=algorithm.resample)
 
 
-def _with_added_fields(record: dict | list[dict]) -> dict | list[dict]:
+def with_added_fields(record: dict | list[dict]) -> dict | list[dict]:
     """A saved config record, with the fields added since it was saved at their old values."""
     if isinstance(record, list):
-        return [_with_added_fields(r) for r in record]
+        return [with_added_fields(r) for r in record]
     return {**record, **{k: v for k, v in ADDED_FIELDS.items() if k not in record}}
 
 
@@ -295,6 +295,7 @@ class Learner:
             self.num_heads,
             prior_scale=self.config.prior_scale if self.returns.regularized else None,
             head_hidden_layer=self.config.head_hidden_layer,
+            hidden_prior_scale=self.config.hidden_prior_scale,
         )
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         self._noise_buffer = self._gradient = None
@@ -701,7 +702,7 @@ class Learner:
         }
         if found != expected:
             raise ValueError(f"{path} holds {found}, this agent is {expected}")
-        saved, own = _with_added_fields(state["config"]), self._config_record()
+        saved, own = with_added_fields(state["config"]), self._config_record()
         if saved != own:
             differ = _differing_fields(saved, own)
             raise ValueError(f"{path} was saved with other config values: {differ}")

@@ -85,6 +85,7 @@ class QNetwork(nn.Module):
         num_heads: int = 1,
         prior_scale: float | None = None,
         head_hidden_layer: bool = False,
+        hidden_prior_scale: float | None = None,
     ):
         super().__init__()
         self.num_heads, self.num_actions, S = num_heads, num_actions, len(generators)
@@ -118,23 +119,34 @@ class QNetwork(nn.Module):
         self.phi = nn.Parameter(
             torch.stack([self._initial_row(g, r) for g, r in zip(generators, rhos, strict=True)])
         )
-        self.prior_precision = None if prior_scale is None else self._prior_precision(prior_scale)
+        self.prior_precision = (
+            None
+            if prior_scale is None
+            else self._prior_precision(
+                prior_scale, prior_scale if hidden_prior_scale is None else hidden_prior_scale
+            )
+        )
         self._cache: _ParamsCache | None = None
         self._draw_key = self._draw_buffer = self._draw_split = None
 
-    def _prior_precision(self, prior_scale: float) -> torch.Tensor:
-        """1 / s^2 for each weight's prior N(0, s^2), s = prior_scale / sqrt(fan_in), shape (R,).
+    def _prior_precision(self, prior_scale: float, hidden_prior_scale: float) -> torch.Tensor:
+        """1 / s^2 for each weight's prior N(0, s^2), s = c / sqrt(fan_in), shape (R,).
 
-        The scale of a weight's prior follows PyTorch's init, whose std is 1 / sqrt(3 fan_in):
-        with ``prior_scale`` = 1 a layer's prior output scale does not depend on its width.
+        c is ``prior_scale`` in the output layer and ``hidden_prior_scale`` in the others. The
+        scale of a weight's prior follows PyTorch's init, whose std is 1 / sqrt(3 fan_in): with
+        c = 1 a layer's prior output scale does not depend on its width.
         """
         if [shape for _, _, shape in self.locs] != [shape for _, _, shape in self.scales]:
             raise ValueError("a Gaussian prior needs one scale per location (Gaussian layers)")
-        fan_ins = [self.layers[i].in_features for i, _, _ in self.scales]
+        last = len(self.layers) - 1
         return torch.cat(
             [
-                torch.full((size,), fan_in / prior_scale**2)
-                for size, fan_in in zip(self.scale_sizes, fan_ins, strict=True)
+                torch.full(
+                    (size,),
+                    self.layers[i].in_features
+                    / (prior_scale if i == last else hidden_prior_scale) ** 2,
+                )
+                for (i, _, _), size in zip(self.scales, self.scale_sizes, strict=True)
             ]
         )
 

@@ -15,7 +15,7 @@ def test_defaults_are_the_first_authors_but_ges_prior_and_sigma():
     assert config.hidden_sizes == (100, 100)
     # chosen by this package's measurements (docs/ge-widths.md); the first author used a flat
     # prior and sigma = 0.1
-    assert (config.prior_scale, config.sigma) == (3.0, 0.01)
+    assert (config.prior_scale, config.hidden_prior_scale, config.sigma) == (3.0, 0.3, 0.01)
     assert float(torch.nn.functional.softplus(torch.tensor(config.rho))) == pytest.approx(0.017)
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.sigma = 1.0
@@ -210,3 +210,23 @@ def test_a_file_saved_when_ge_drew_theta_every_step_loads_so_and_names_the_field
     assert default.config.resample == 10
     with pytest.raises(ValueError, match="other config values: resample: 'step' != 10$"):
         default.load(tmp_path / "step.pt")
+
+
+def test_a_file_saved_when_every_layer_had_one_prior_loads_so_and_names_the_field_otherwise(
+    tmp_path,
+):
+    import torch
+
+    from ge_agents import load_agent
+
+    agent, _ = chain_agent("ge", hidden_prior_scale=None)  # every layer's prior prior_scale's
+    agent.save(tmp_path / "ge.pt")
+    state = torch.load(tmp_path / "ge.pt", weights_only=True)
+    del state["config"]["hidden_prior_scale"]  # as the version before the field wrote it
+    torch.save(state, tmp_path / "older.pt")
+    restored = load_agent(tmp_path / "older.pt")
+    assert restored.config.hidden_prior_scale is None
+    assert torch.equal(restored.online.prior_precision, agent.online.prior_precision)
+    default, _ = chain_agent("ge")
+    with pytest.raises(ValueError, match="other config values: hidden_prior_scale: None != 0.3$"):
+        default.load(tmp_path / "older.pt")

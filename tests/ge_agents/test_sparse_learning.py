@@ -58,18 +58,19 @@ def final(metrics) -> list[float]:
 @pytest.mark.slow
 def test_ge_goal_rate_on_sparse_mountaincar_is_at_least_dqns(runs):
     # Goal rate of the last 20 episodes, mean over the seeds. Measured when this was written:
-    # GE 0.80 (0.6, 1.0), DQN 0.55 (1.0, 0.1). With a fresh theta every step (Algorithm 2) GE
+    # GE 0.825 (0.95, 0.7), DQN 0.55 (1.0, 0.1). With a fresh theta every step (Algorithm 2) GE
     # scored 0.0 on these seeds: dithering never builds the car's momentum, ten steps of one
-    # sampled policy can. Over seeds 0-7 (bench/ge_widths.py): GE 0.46, DQN 0.38.
+    # sampled policy can. Over seeds 0-15 (docs/ge-widths.md): GE 0.49, DQN 0.37.
     ge, dqn = (np.mean(final(runs[f"{a} mountaincar"])) for a in ("ge", "dqn"))
     assert ge >= dqn and ge > 0, (ge, dqn)
 
 
 @pytest.mark.slow
-def test_ge_final_windowed_metric_on_sparse_acrobot_is_within_2_percent_of_dqns(runs):
+def test_ge_final_windowed_metric_on_sparse_acrobot_is_at_least_dqns(runs):
     # The metric is minus the episode length (higher is better). Measured when this was
-    # written: GE -111.9 (-128.8, -95.05), DQN -111.2 (-115.45, -106.9); over seeds 0-7 GE
-    # -110.2, DQN -113.5. The paper's GE (flat prior, sigma 0.1) scored -498 on these seeds:
-    # its widths had grown to a mean sigma_theta of 32.
+    # written: GE -98.4 (-93.6, -103.15), DQN -111.2 (-115.45, -106.9); over seeds 0-15 GE
+    # -96.2, ahead of DQN (-111.4) on every seed. With every layer's prior as wide as the
+    # output layer's (hidden_prior_scale=None) GE scored -111.9 here, and a seed of sixteen
+    # stalled near the 500-step limit; the paper's GE (flat prior, sigma 0.1) scored -498.
     ge, dqn = (np.mean(final(runs[f"{a} acrobot"])) for a in ("ge", "dqn"))
-    assert ge >= 1.02 * dqn, (ge, dqn)
+    assert ge >= dqn, (ge, dqn)

@@ -40,43 +40,46 @@ def width_after_20000_updates(config) -> float:
 
 
 @pytest.mark.slow
-def test_the_default_keeps_mean_sigma_theta_below_0_4_over_20000_updates_where_the_flat_prior_exceeds_1():
-    # Measured when this was written: the default 0.28, the flat prior 3.4 (its second hidden
-    # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step).
+def test_the_default_keeps_mean_sigma_theta_below_0_1_over_20000_updates_where_the_flat_prior_exceeds_1():
+    # Measured when this was written: the default 0.034, the flat prior 3.4 (its second hidden
+    # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step);
+    # one prior of c = 3 for every layer (hidden_prior_scale=None): 0.285.
     import multiprocessing
 
     with multiprocessing.get_context("spawn").Pool(2) as pool:  # the two trainings side by side
         default, paper = pool.map(width_after_20000_updates, [None, PAPER])
     widths = {"default": default, "paper": paper}
-    assert widths["default"] < 0.4, widths  # the mean of the prior stds is 0.356
+    assert widths["default"] < 0.1, widths  # the mean of the default's prior stds is 0.041
     assert widths["paper"] > 1.0, widths
 
 
+TWO_PRIORS = {"hidden_sizes": (3,), "prior_scale": 2.0, "hidden_prior_scale": 0.5}
+
+
 def test_neg_kl_is_the_entropy_plus_the_expected_log_gaussian_prior_by_hand():
-    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, {"hidden_sizes": (3,), "prior_scale": 2.0})
+    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, TWO_PRIORS)
     params = agent.online.params()
     locs, scales = params[:2]
     expected = 0.0
-    for layer, fan_in in ((0, 4), (1, 3)):
-        prior_var = 2.0**2 / fan_in
+    for layer, fan_in, c in ((0, 4, 0.5), (1, 3, 2.0)):  # the hidden layer, the output layer
+        prior_var = c**2 / fan_in
         for name in ("weight", "bias"):
             mu, sigma = locs[layer][f"{name}_mu"].double(), scales[layer][f"{name}_sigma"].double()
             entropy = (sigma.log() + 0.5 * math.log(2 * math.pi * math.e)).sum()
             expected += float(
                 (entropy - ((mu.square() + sigma.square()) / (2 * prior_var)).sum()).detach()
             )
-    assert float(agent.online.neg_kl(params)[0]) == pytest.approx(expected, rel=1e-5)
+    assert float(agent.online.neg_kl(params)[0].detach()) == pytest.approx(expected, rel=1e-5)
 
 
 def test_without_data_the_prior_term_is_stationary_where_sigma_equals_the_prior_std():
-    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, {"hidden_sizes": (3,), "prior_scale": 2.0})
-    fan_ins = torch.tensor(
-        [4.0] * 15 + [3.0] * 8
-    )  # layer 0: 4 x 3 + 3 entries; layer 1: 3 x 2 + 2
+    agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, TWO_PRIORS)
+    # layer 0 (hidden, c = 0.5): 4 x 3 + 3 entries; layer 1 (output, c = 2): 3 x 2 + 2
+    prior_stds = torch.tensor([0.5 / 4**0.5] * 15 + [2.0 / 3**0.5] * 8)
     with torch.no_grad():
         L = sum(agent.online.loc_sizes)
         agent.online.phi[0, :L] = 0.0
-        agent.online.phi[0, L : L + 23] = torch.log(torch.expm1(2.0 / fan_ins.sqrt()))
+        agent.online.phi[0, L : L + 23] = torch.log(torch.expm1(prior_stds))
     agent.online.neg_kl(agent.online.params()).sum().backward()
     assert agent.online.phi.grad[0, L : L + 23].abs().max() < 1e-5
 
@@ -110,6 +113,24 @@ def test_scale_learning_rate_scales_only_the_step_of_the_rho_entries():
     torch.testing.assert_close(slow_rho[:, L:], 0.1 * adam[:, L:], rtol=1e-3, atol=5e-7)
 
 
+def test_the_hidden_layers_prior_is_hidden_prior_scale_and_none_gives_them_prior_scale():
+    fan_ins, widths = (4, 5, 3), (5, 3, 2)
+
+    def layer_precisions(config):  # each layer's (least, largest) prior precision 1 / s^2
+        agent = make_agent("ge", OBS_SPACE, ACTION_SPACE, {"hidden_sizes": (5, 3), **config})
+        sizes = [(n + 1) * m for n, m in zip(fan_ins, widths, strict=True)]
+        blocks = agent.online.prior_precision.split(sizes)
+        return [(float(b.min()), float(b.max())) for b in blocks]
+
+    def expected(scales):
+        return [pytest.approx((n / c**2, n / c**2)) for n, c in zip(fan_ins, scales, strict=True)]
+
+    assert layer_precisions({}) == expected((0.3, 0.3, 3.0))
+    assert layer_precisions({"hidden_prior_scale": None}) == expected((3.0, 3.0, 3.0))
+    flat = make_agent("ge", OBS_SPACE, ACTION_SPACE, {"prior_scale": None})
+    assert flat.online.prior_precision is None  # the flat prior ignores hidden_prior_scale
+
+
 def test_the_prior_applies_to_ge_only_and_other_algorithms_ignore_it():
     for algorithm in ("dqn", "noisynet", "bdqn"):
         agent = make_agent(algorithm, OBS_SPACE, ACTION_SPACE, {"prior_scale": 1.0})
@@ -121,6 +142,7 @@ def test_the_prior_applies_to_ge_only_and_other_algorithms_ignore_it():
     "field, value, message",
     [
         ("prior_scale", 0.0, "None or > 0"),
+        ("hidden_prior_scale", -1.0, "None or > 0"),
         ("optimizer", "rmsprop", "one of ('adam', 'sgd')"),
         ("scale_learning_rate", -1.0, "None or > 0"),
     ],
