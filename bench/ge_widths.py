@@ -99,6 +99,7 @@ CANDIDATES = {
         )
         for c in (0.3, 1.0, 0.1)
     },
+    "ge entropy 1e-6, theta held 10 steps": ("ge", {"resample": 10, "entropy_scale": 1e-6}),
     "noisynet": ("noisynet", {}),
     "dqn": ("dqn", {}),
 }

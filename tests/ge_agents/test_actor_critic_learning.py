@@ -68,7 +68,8 @@ def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
 @pytest.mark.slow
 def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_15k_steps(runs):
     # Measured when written: mean length of the first 20 episodes 9.4 and 20.6, of the last 20
-    # within 15k steps 231.2 and 275.6.
+    # within 15k steps 231.2 and 275.6; with the hidden layers' prior of c = 0.3 (the default
+    # since): 9.45 and 20.65, then 322.6 and 249.85.
     for seed, episodes in runs[("ddpg-ge", "SparseInvertedPendulum-v0")].items():
         lengths = np.array([n for n, _ in episodes])
         first, last = lengths[:20].mean(), lengths[-20:].mean()

@@ -112,7 +112,8 @@ def test_dqn_reaches_windowed_return_150_on_cartpole_within_50000_steps():
 @pytest.mark.slow
 def test_ge_widens_the_weights_of_states_it_has_not_visited():
     """The README's "why GE escapes": the entropy term, with no data gradient on the
-    weights that unvisited states use, grows their sigma steadily (Adam steps of ~lr)."""
+    weights that unvisited states use, grows their sigma steadily (Adam steps of ~lr), up to
+    their prior's std (here 0.3 / sqrt(50) = 0.042, the first layer's fan-in being 50)."""
     seed = unlucky_seeds("ge", 50, 1)[0]
     env = gym.make("ChainMDP-v0", n=50)
     agent = make_agent("ge", env.observation_space, env.action_space, seed=seed)
@@ -129,5 +130,7 @@ def test_ge_widens_the_weights_of_states_it_has_not_visited():
     assert len(unvisited) > 10  # still stuck near s1
     scales = agent.online.params()[1]
     sigma = scales[0]["weight_sigma"][0].detach()  # (inputs, hidden): input i is on in states >= i
-    assert sigma[unvisited].mean() > 2.5 * 0.017  # from 0.017 at the start
+    prior_std = agent.config.hidden_prior_scale / 50**0.5
+    assert sigma[unvisited].mean() > 0.8 * prior_std  # measured: 0.037
+    assert sigma[unvisited].mean() > 2 * 0.017  # from 0.017 at the start
     assert sigma[unvisited].mean() > sigma[sorted(visited)].mean()
