@@ -34,7 +34,9 @@ states use get no data gradient, and the entropy term, which Adam rescales to st
 learning rate, widens them steadily until exploration reaches the reward. Under the
 paper's flat prior nothing stops that walk, on any task: the widths of weights the output
 ignores grow without bound and the sampled network turns to noise. GE's default prior is
-therefore Gaussian (``LearnerConfig.prior_scale``), which bounds every width by its prior's;
+therefore Gaussian (``LearnerConfig.prior_scale``), which bounds every width by its prior's,
+and narrower in the hidden layers than in the output layer (``hidden_prior_scale``), so that
+the hidden features are nearly deterministic and the output layer's widths explore;
 ``prior_scale=None`` is the paper's flat prior (docs/ge-widths.md has the evidence).
 """
 
@@ -63,7 +65,8 @@ GE_HOLD = 10
 """Steps GE acts with one theta ~ q (Algorithm 2 draws one every step, ``resample="step"``).
 A fresh theta each step dithers, and a sparse reward needs a sampled policy followed long
 enough to reach it; on Sparse MountainCar and Sparse Acrobot 10 was the one hold of 5, 8, 10,
-12, 15 and 20 that matched DQN on both over eight seeds (docs/ge-widths.md)."""
+12, 15 and 20 that matched DQN on both over eight seeds (with one prior for every layer, the
+default then; docs/ge-widths.md)."""
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,12 @@ Deviations from the paper, each with its reason:
    does not say how to evaluate an ensemble, and the mean is deterministic.
 3. GE's entropy is divided by the replay size |B|: eq. (7) sums the NLL over B and
    the minibatch estimate of it is a mean, so both terms are scaled alike.
-4. GE's default prior over theta is N(0, c^2 / fan_in) (``prior_scale`` c = 3), not eq. (7)'s
-   flat prior, and its default sigma is 0.01: under Adam the flat prior lets the widths of
-   weights the output ignores grow without bound, and GE then loses to DQN on the sparse tasks
-   (docs/ge-widths.md). ``prior_scale=None, sigma=0.1, resample="step"`` is the paper's
+4. GE's default prior over theta is N(0, c^2 / fan_in), c = 3 in the output layer
+   (``prior_scale``) and 0.3 in the hidden layers (``hidden_prior_scale``), not eq. (7)'s flat
+   prior, and its default sigma is 0.01: under Adam the flat prior lets the widths of weights
+   the output ignores grow without bound, and GE then loses to DQN on the sparse tasks; with
+   c = 3 in every layer the hidden units' inputs are mostly noise and Sparse Acrobot runs
+   stalled (docs/ge-widths.md). ``prior_scale=None, sigma=0.1, resample="step"`` is the paper's
    algorithm.
 5. Bootstrapped DQN's loss is the mean squared TD error over the minibatch's (transition, head)
    pairs whose mask is 1, so the shared torso's gradient is the mean over those pairs of each

@@ -9,7 +9,7 @@ name: fig3c-tuned-sparse-acrobot
 description: Figure 3c, Sparse Acrobot, each agent tuned
 env: {id: SparseAcrobot-v0}
 agents:
-  ge: {algorithm: ge}  # the defaults (Gaussian prior, prior_scale 3) at each tuned point
+  ge: {algorithm: ge}  # the defaults (Gaussian prior, prior_scale 3 (hidden layers 0.3)) at each tuned point
   noisynet: {algorithm: noisynet}
   dqn: {algorithm: dqn}
 seeds: 5

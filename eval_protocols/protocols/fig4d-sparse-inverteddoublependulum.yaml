@@ -7,7 +7,7 @@ name: fig4d-sparse-inverteddoublependulum
 description: Figure 4d, Sparse InvertedDoublePendulum
 env: {id: SparseInvertedDoublePendulum-v0}
 agents:
-  ddpg-ge: {algorithm: ddpg-ge}  # the defaults: Gaussian prior, prior_scale 3, sigma 0.01
+  ddpg-ge: {algorithm: ddpg-ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01
   ddpg-noisynet: {algorithm: ddpg-noisynet}
   ddpg: {algorithm: ddpg}  # Gaussian action noise, std 0.1 of the action range's half
 seeds: 5
