@@ -8,8 +8,8 @@ mean |Q_mean| of the last state. Every ``--every`` episodes it also plays one gr
 the mean network on a separate env. Reading the mean network costs no random number, so the
 agent trains exactly as it would without this script. Writes one JSON per run; ``--summary``
 prints the table of docs/ge-widths.md (blocks of 20 episodes) from such files. The files in
-docs/ge-widths/acting/ were recorded when GE drew theta every step by default: ``--set
-resample=step`` reproduces them.
+docs/ge-widths/acting/ were recorded when GE drew theta every step and had one prior for every
+layer by default: ``--set resample=step hidden_prior_scale=None`` reproduces them.
 
     .venv/bin/python bench/ge_acting_diagnostics.py ge 1 --set resample=step --out ge-seed-1.json
     .venv/bin/python bench/ge_acting_diagnostics.py ge 1 --set resample=episode --out ...

@@ -16,6 +16,7 @@ Writes one JSON file; ``--summary`` prints the table of docs/ge-widths.md from s
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -78,6 +79,7 @@ def run(algorithm: str, task: str, seeds: list[int], config: dict) -> dict:
         )
 
     train_lockstep(agent, envs, seeds, EPISODES, record, progress=False)
+    config = dataclasses.asdict(agent.config)  # as resolved, defaults included
     return {"algorithm": algorithm, "task": task, "config": config, "rows": rows}
 
 

@@ -91,6 +91,11 @@ class Algorithm:
     integer k (held for k steps of an episode)."""
     paper: str = ""
 
+    @property
+    def regularized(self) -> bool:
+        """Whether the loss has GE's KL term, and so a prior over theta (the GE family)."""
+        return self.returns(LearnerConfig()).regularized
+
     def __reduce__(self):
         """Pickle by name (the choices are lambdas): an agent can be checkpointed whole."""
         return _named, (self.name,)
@@ -247,7 +252,7 @@ def load_agent(path) -> Learner:
         state["algorithm"],
         space_from_record(state["observation_space"]),
         space_from_record(state["action_space"]),
-        with_added_fields(state["config"]),
+        with_added_fields(state["config"], ALGORITHMS[state["algorithm"]].regularized),
         seed=seeds if state["batched"] else seeds[0],
     )
     agent.load(path)

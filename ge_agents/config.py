@@ -82,11 +82,11 @@ class LearnerConfig:
     hidden_prior_scale: float | None = 0.3
     """c of the hidden layers' prior N(0, c^2 / fan_in) under GE's Gaussian prior, where
     ``prior_scale`` is then the output layer's; None gives every layer ``prior_scale``. Ignored
-    with the flat prior. With c = 3 for every layer the hidden layers' widths sit near their
-    prior's, 3 times PyTorch's init scale, their noise drowns the features, and on Sparse Acrobot
-    runs stalled with one live unit in the second hidden layer; with 0.3 the hidden layers are
-    nearly deterministic, the output layer's widths explore, and no seed of sixteen stalled
-    (docs/ge-widths.md)."""
+    with the flat prior. With c = 3 for every layer the second hidden layer's widths sit near
+    their prior's, 3 times the spread of its initial means, their noise drowns the features,
+    and on Sparse Acrobot runs stalled with one live unit in that layer; with 0.3 the hidden
+    layers are nearly deterministic, the output layer's widths explore, and no seed of sixteen
+    stalled (docs/ge-widths.md)."""
     optimizer: str = "adam"
     """``adam`` (first author's code), or ``sgd``: phi <- phi - alpha grad, as Algorithm 2 writes
     it."""

@@ -194,7 +194,7 @@ def _per_row_step(optimizer: torch.optim.Optimizer, phi: torch.nn.Parameter, rat
         _fused_adam(group, state, rate, rows)
 
 
-ADDED_FIELDS = {"target_action": "sampled", "hidden_prior_scale": None}
+ADDED_FIELDS = {"target_action": "sampled"}
 """Config fields added since the state format, each with the value that runs as before it."""
 
 
@@ -208,11 +208,20 @@ def _with_acting_hold(config: LearnerConfig, algorithm: Algorithm) -> LearnerCon
     return config.replace(resample=algorithm.resample)
 
 
-def with_added_fields(record: dict | list[dict]) -> dict | list[dict]:
-    """A saved config record, with the fields added since it was saved at their old values."""
+def with_added_fields(record: dict | list[dict], regularized: bool) -> dict | list[dict]:
+    """A saved config record, with the fields added since it was saved at their old values.
+
+    ``hidden_prior_scale`` is None (one prior for every layer, as such files ran) where a file's
+    agent had GE's Gaussian prior (``regularized``, a ``prior_scale``); elsewhere it did nothing
+    and is the default, so that those files load into agents built with the defaults.
+    """
     if isinstance(record, list):
-        return [with_added_fields(r) for r in record]
-    return {**record, **{k: v for k, v in ADDED_FIELDS.items() if k not in record}}
+        return [with_added_fields(r, regularized) for r in record]
+    added = {k: v for k, v in ADDED_FIELDS.items() if k not in record}
+    if "hidden_prior_scale" not in record:
+        had_prior = regularized and record.get("prior_scale") is not None
+        added["hidden_prior_scale"] = None if had_prior else LearnerConfig.hidden_prior_scale
+    return {**record, **added}
 
 
 def _differing_fields(saved: dict | list[dict], own: dict | list[dict]) -> str:
@@ -704,7 +713,8 @@ class Learner:
         }
         if found != expected:
             raise ValueError(f"{path} holds {found}, this agent is {expected}")
-        saved, own = with_added_fields(state["config"]), self._config_record()
+        saved = with_added_fields(state["config"], self.returns.regularized)
+        own = self._config_record()
         if saved != own:
             differ = _differing_fields(saved, own)
             raise ValueError(f"{path} was saved with other config values: {differ}")

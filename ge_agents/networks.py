@@ -71,7 +71,9 @@ class QNetwork(nn.Module):
     layers are one layer K times as wide (they all read the torso's output) and their output
     layers one ``GroupedLinear`` (head k reads only its own hidden units). Without it, or with no
     hidden layer, each head is a linear layer on the torso of every hidden layer, the K of them
-    side by side as one layer.
+    side by side as one layer. With a ``prior_scale`` each weight has the prior N(0, c^2 /
+    fan_in), c = ``prior_scale`` in the output layer and ``hidden_prior_scale`` (None: the same)
+    in the others.
     """
 
     def __init__(

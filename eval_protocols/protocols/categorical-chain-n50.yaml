@@ -1,8 +1,8 @@
 # The paper's open question, on the Chain MDP with 50 states: does relaxing GE's Gaussian return
 # to a categorical one help? ge (Gaussian Z) against ge-categorical (C51's categorical Z, the
 # same Gaussian q and eq. (7)), with c51 and noisynet for reference. Both GE variants use the
-# paper's flat prior, as the Figure 2 protocols do (the default prior explores too little at
-# n = 100). Support: the chain pays at most 1 a step and bootstraps through its time limit, so
+# paper's flat prior, as the Figure 2 protocols do: the question is about the
+# paper's GE. Support: the chain pays at most 1 a step and bootstraps through its time limit, so
 # returns lie in [0, 1 / (1 - gamma)] = [0, 100]: 51 atoms on [0, 100].
 # `ge-eval report` gives P(ge-categorical > ge) with a 95% CI.
 # Full budget: 30 iterations of 20 episodes, 1 greedy eval episode per iteration, 5 seeds.

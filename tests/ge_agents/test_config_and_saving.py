@@ -230,3 +230,21 @@ def test_a_file_saved_when_every_layer_had_one_prior_loads_so_and_names_the_fiel
     default, _ = chain_agent("ge")
     with pytest.raises(ValueError, match="other config values: hidden_prior_scale: None != 0.3$"):
         default.load(tmp_path / "older.pt")
+
+
+@pytest.mark.parametrize(
+    "algorithm, config", [("dqn", {}), ("noisynet", {}), ("ge", {"prior_scale": None})]
+)
+def test_older_files_of_agents_without_a_gaussian_prior_load_into_the_defaults(
+    tmp_path, algorithm, config
+):
+    import torch
+
+    agent, _ = chain_agent(algorithm, **config)
+    agent.save(tmp_path / "agent.pt")
+    state = torch.load(tmp_path / "agent.pt", weights_only=True)
+    del state["config"]["hidden_prior_scale"]  # it did nothing for them: the flat prior, none
+    torch.save(state, tmp_path / "older.pt")
+    restored, _ = chain_agent(algorithm, **config)
+    restored.load(tmp_path / "older.pt")
+    assert torch.equal(restored.online.phi, agent.online.phi)
