@@ -83,7 +83,7 @@ class LearnerConfig:
     """c of the hidden layers' prior N(0, c^2 / fan_in) under GE's Gaussian prior, where
     ``prior_scale`` is then the output layer's; None gives every layer ``prior_scale``. Ignored
     with the flat prior. With c = 3 for every layer the second hidden layer's widths sit near
-    their prior's, 3 times the spread of its initial means, their noise drowns the features,
+    their prior's, 0.3, where its means start within +-0.1: their noise drowns the features,
     and on Sparse Acrobot runs stalled with one live unit in that layer; with 0.3 the hidden
     layers are nearly deterministic, the output layer's widths explore, and no seed of sixteen
     stalled (docs/ge-widths.md)."""
