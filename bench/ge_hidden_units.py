@@ -37,8 +37,7 @@ EPISODES, BLOCK, STATES = 200, 20, 2_000
 def hidden_units(agent) -> dict[str, np.ndarray]:
     """Per seed: each hidden layer's share of dead units and the mean action gap, on its states."""
     count = min(len(agent.buffer), STATES)
-    rows = (agent.buffer.cursor - 1 - np.arange(count)) % agent.buffer.storage.shape[1]
-    x = torch.from_numpy(agent.buffer.data["obs"][:, rows]).float()  # (S, count, obs_dim)
+    x = torch.from_numpy(agent.buffer.latest("obs", count))  # (S, count, obs_dim)
     locs, scales = agent.online.cached_params()[:2]
     dead = []
     for i, layer in enumerate(agent.online.layers):

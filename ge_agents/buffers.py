@@ -77,6 +77,11 @@ class ReplayBuffer:
         self.cursor = (self.cursor + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
+    def latest(self, key: str, count: int) -> np.ndarray:
+        """The last ``count`` values of field ``key`` per seed, newest first: (S, count, ...)."""
+        rows = (self.cursor - 1 - np.arange(count)) % self.storage.shape[1]
+        return self.data[key][:, rows]
+
     def sample(self, batch_size: int, rngs: list[np.random.Generator]) -> dict[str, np.ndarray]:
         """Draw ``batch_size`` transitions per seed, with replacement: arrays (S, B, ...).
 

@@ -644,9 +644,8 @@ class Learner:
 
     def _mean_abs_q_per_seed(self, count: int) -> torch.Tensor:
         """Every seed's mean |Q| under the mean theta over its last ``count`` transitions."""
-        rows = (self.buffer.cursor - 1 - np.arange(count)) % self.buffer.storage.shape[1]
         batch = {
-            key: torch.from_numpy(self.buffer.data[key][:, rows]) for key in ("obs", "action")
+            key: torch.from_numpy(self.buffer.latest(key, count)) for key in ("obs", "action")
         }
         if self.action_dim is None:
             batch["action"] = batch["action"].long()
