@@ -122,32 +122,27 @@ class QNetwork(nn.Module):
             torch.stack([self._initial_row(g, r) for g, r in zip(generators, rhos, strict=True)])
         )
         self.prior_precision = (
-            None
-            if prior_scale is None
-            else self._prior_precision(
-                prior_scale, prior_scale if hidden_prior_scale is None else hidden_prior_scale
-            )
+            None if prior_scale is None else self._prior_precision(prior_scale, hidden_prior_scale)
         )
         self._cache: _ParamsCache | None = None
         self._draw_key = self._draw_buffer = self._draw_split = None
 
-    def _prior_precision(self, prior_scale: float, hidden_prior_scale: float) -> torch.Tensor:
+    def _prior_precision(
+        self, prior_scale: float, hidden_prior_scale: float | None
+    ) -> torch.Tensor:
         """1 / s^2 for each weight's prior N(0, s^2), s = c / sqrt(fan_in), shape (R,).
 
-        c is ``prior_scale`` in the output layer and ``hidden_prior_scale`` in the others. The
-        scale of a weight's prior follows PyTorch's init, whose std is 1 / sqrt(3 fan_in): with
-        c = 1 a layer's prior output scale does not depend on its width.
+        c is ``prior_scale`` in the output layer and ``hidden_prior_scale`` (None: the same) in
+        the others. The scale of a weight's prior follows PyTorch's init, whose std is
+        1 / sqrt(3 fan_in): with c = 1 a layer's prior output scale does not depend on its width.
         """
         if [shape for _, _, shape in self.locs] != [shape for _, _, shape in self.scales]:
             raise ValueError("a Gaussian prior needs one scale per location (Gaussian layers)")
-        last = len(self.layers) - 1
+        hidden = prior_scale if hidden_prior_scale is None else hidden_prior_scale
+        scales = [hidden] * (len(self.layers) - 1) + [prior_scale]  # c per layer
         return torch.cat(
             [
-                torch.full(
-                    (size,),
-                    self.layers[i].in_features
-                    / (prior_scale if i == last else hidden_prior_scale) ** 2,
-                )
+                torch.full((size,), self.layers[i].in_features / scales[i] ** 2)
                 for (i, _, _), size in zip(self.scales, self.scale_sizes, strict=True)
             ]
         )
