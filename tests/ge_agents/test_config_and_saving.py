@@ -180,22 +180,28 @@ def test_the_logged_mean_abs_q_follows_every_step_and_a_load(tmp_path):
     assert other.diagnostics()["mean_abs_q"] != loaded
 
 
+def saved_without(agent, tmp_path, *fields):
+    """The path of ``agent`` saved as a version before ``fields`` existed would have saved it."""
+    agent.save(tmp_path / "agent.pt")
+    state = torch.load(tmp_path / "agent.pt", weights_only=True)
+    for field in fields:
+        del state["config"][field]
+    path = tmp_path / f"without-{'-'.join(fields)}.pt"
+    torch.save(state, path)
+    return path
+
+
 def test_a_file_saved_before_target_action_existed_loads_others_with_missing_fields_do_not(
     tmp_path,
 ):
-    import torch
-
     agent, _ = chain_agent("ge")
-    agent.save(tmp_path / "ge.pt")
-    state = torch.load(tmp_path / "ge.pt", weights_only=True)
-    del state["config"]["target_action"]  # as the version before the field wrote it
-    torch.save(state, tmp_path / "older.pt")
+    older = saved_without(agent, tmp_path, "target_action")
     restored, _ = chain_agent("ge")
-    restored.load(tmp_path / "older.pt")
-    del state["config"]["head_hidden_layer"]  # older still: its noisynet meant another layer
-    torch.save(state, tmp_path / "oldest.pt")
+    restored.load(older)
+    # older still: its noisynet meant another layer
+    oldest = saved_without(agent, tmp_path, "target_action", "head_hidden_layer")
     with pytest.raises(ValueError, match="other config values: head_hidden_layer: 'missing'"):
-        restored.load(tmp_path / "oldest.pt")
+        restored.load(oldest)
 
 
 def test_a_file_saved_when_ge_drew_theta_every_step_loads_so_and_names_the_field_otherwise(
@@ -215,21 +221,16 @@ def test_a_file_saved_when_ge_drew_theta_every_step_loads_so_and_names_the_field
 def test_a_file_saved_when_every_layer_had_one_prior_loads_so_and_names_the_field_otherwise(
     tmp_path,
 ):
-    import torch
-
     from ge_agents import load_agent
 
     agent, _ = chain_agent("ge", hidden_prior_scale=None)  # every layer's prior prior_scale's
-    agent.save(tmp_path / "ge.pt")
-    state = torch.load(tmp_path / "ge.pt", weights_only=True)
-    del state["config"]["hidden_prior_scale"]  # as the version before the field wrote it
-    torch.save(state, tmp_path / "older.pt")
-    restored = load_agent(tmp_path / "older.pt")
+    older = saved_without(agent, tmp_path, "hidden_prior_scale")
+    restored = load_agent(older)
     assert restored.config.hidden_prior_scale is None
     assert torch.equal(restored.online.prior_precision, agent.online.prior_precision)
     default, _ = chain_agent("ge")
     with pytest.raises(ValueError, match="other config values: hidden_prior_scale: None != 0.3$"):
-        default.load(tmp_path / "older.pt")
+        default.load(older)
 
 
 @pytest.mark.parametrize(
@@ -238,13 +239,8 @@ def test_a_file_saved_when_every_layer_had_one_prior_loads_so_and_names_the_fiel
 def test_older_files_of_agents_without_a_gaussian_prior_load_into_the_defaults(
     tmp_path, algorithm, config
 ):
-    import torch
-
     agent, _ = chain_agent(algorithm, **config)
-    agent.save(tmp_path / "agent.pt")
-    state = torch.load(tmp_path / "agent.pt", weights_only=True)
-    del state["config"]["hidden_prior_scale"]  # it did nothing for them: the flat prior, none
-    torch.save(state, tmp_path / "older.pt")
+    older = saved_without(agent, tmp_path, "hidden_prior_scale")  # it did nothing for them
     restored, _ = chain_agent(algorithm, **config)
-    restored.load(tmp_path / "older.pt")
+    restored.load(older)
     assert torch.equal(restored.online.phi, agent.online.phi)
