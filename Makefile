@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo envs test lint bench clean
+.PHONY: demo envs test lint docs bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,8 +27,19 @@ lint: $(STAMP)
 	$(BIN)/cffconvert --validate -i CITATION.cff
 
 # Two workers, one per core, each test file on one worker (its module fixtures computed once).
-test: lint
+test: lint docs
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -n 2 --dist loadfile
+
+# The documentation site (docs/, mkdocs.yml) with the API reference from the docstrings, into
+# site/. --strict: a broken link or cross-reference, or a docstring naming an argument the
+# signature lacks, fails the build.
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/mkdocs build --strict --quiet
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
