@@ -274,11 +274,6 @@ class QNetwork(nn.Module):
         """Return action values of shape (S, B, K, A) under ``noise``."""
         return self.q(self.params(), obs, noise, generators)
 
-    def evaluate(self, obs, noise: Noise, generators) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return action values (S, B, K, A) and ``neg_kl`` per seed (S,), sharing one pass."""
-        params = self.params()
-        return self.q(params, obs, noise, generators), self.neg_kl(params)
-
     def neg_kl(self, params) -> torch.Tensor:
         """-KL(q_phi || p) per seed (S,), up to a constant: H(q) + E_q[log p(theta)].
 

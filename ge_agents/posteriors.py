@@ -80,11 +80,6 @@ def softplus(rho: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor
     return torch.maximum(out.exp_().log1p_(), rho, out=out)
 
 
-def per_seed_normal(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
-    """Draw standard normals of shape (S, *shape), slice s from ``generators[s]``."""
-    return torch.stack([torch.randn(shape, generator=g) for g in generators])
-
-
 def normal_rows_(out: torch.Tensor, generators: Sequence[torch.Generator]) -> torch.Tensor:
     """Fill ``out`` (S, ...) with standard normals in place, row s from ``generators[s]``.
 

@@ -17,8 +17,6 @@ from dataclasses import dataclass
 
 import torch
 
-from ge_agents.posteriors import per_seed_normal
-
 
 def squared_td_loss(q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean over minibatch and heads of (Q - x)^2, where ``mask`` is 1 (DQN's loss)."""
@@ -42,31 +40,6 @@ def bootstrapped_target(reward, terminated, gamma: float, next_q) -> torch.Tenso
     """The TD target r + gamma (1 - terminated) next_q, (S, B, K), from rewards and ends (S, B)."""
     bootstrap = gamma * (1.0 - terminated)[..., None]
     return torch.addcmul(reward[..., None], bootstrap, next_q)
-
-
-def gaussian_nll_loss(
-    q: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, sigma: float
-) -> torch.Tensor:
-    """Mean of (Q - x)^2 / (2 sigma^2): the NLL of x under N(Q, sigma^2), up to a constant."""
-    return squared_td_loss(q, target, mask) / (2 * sigma**2)
-
-
-def ge_loss(
-    q: torch.Tensor,
-    target: torch.Tensor,
-    mask: torch.Tensor,
-    sigma: float,
-    neg_kl: torch.Tensor,
-    entropy_scale: float,
-) -> torch.Tensor:
-    """GE's loss, the minibatch estimate of eq. (7) divided by |B|.
-
-    ``mean_j (Q_theta_j(s_j, a_j) - x_j)^2 / (2 sigma^2) - entropy_scale * neg_kl``, with the
-    theta_j already drawn into ``q``. ``neg_kl`` (S,) is -KL(q_phi || p) up to a constant: the
-    entropy H(q_phi) under the paper's flat prior. ``entropy_scale`` is 1 / |B| by default
-    (``LearnerConfig.entropy_scale`` overrides it).
-    """
-    return gaussian_nll_loss(q, target, mask, sigma) - entropy_scale * neg_kl
 
 
 @dataclass(frozen=True)
@@ -95,10 +68,6 @@ class PointReturn:
         """(``loss``, d loss / dq, d loss / d neg_kl: None, no KL term), sharing their work."""
         loss, dq = squared_td_loss_and_gradient(q, target, mask)
         return loss, dq, None
-
-    def target_noise(self, shape, generators) -> torch.Tensor | float:
-        """No noise: x = r + gamma Q(s', a')."""
-        return 0.0
 
 
 @dataclass(frozen=True)
@@ -141,7 +110,14 @@ class GaussianReturn:
         return torch.tensor([2 * s**2 for s in values], dtype=torch.float32)
 
     def loss(self, q, target, mask, neg_kl, entropy_scale) -> torch.Tensor:
-        """GE's loss per seed (``ge_loss``)."""
+        """GE's loss per seed, the minibatch estimate of eq. (7) divided by |B|.
+
+        ``mean_j (Q_theta_j(s_j, a_j) - x_j)^2 / (2 sigma^2) - entropy_scale * neg_kl``, the
+        theta_j already drawn into ``q``: the Gaussian NLL plus KL(q_phi || p) / |B| under the
+        default Gaussian prior, minus H(q_phi) / |B| under the paper's flat prior. ``neg_kl``
+        (S,) is -KL(q_phi || p) up to a constant (``QNetwork.neg_kl``); ``entropy_scale`` is
+        1 / |B| by default (``LearnerConfig.entropy_scale`` overrides it).
+        """
         return squared_td_loss(q, target, mask) / self._two_variances - entropy_scale * neg_kl
 
     def loss_and_gradient(self, q, target, mask, neg_kl, entropy_scale) -> tuple:
@@ -149,12 +125,6 @@ class GaussianReturn:
         squared, dq = squared_td_loss_and_gradient(q, target, mask)
         loss = squared / self._two_variances - entropy_scale * neg_kl  # as ``loss`` rounds
         return loss, dq.div_(self._two_variances.view(-1, 1, 1)), -entropy_scale
-
-    def target_noise(self, shape, generators) -> torch.Tensor | float:
-        """Return sigma * eps, eps ~ N(0, 1) per seed from its generator: a sample of Z(s', a')."""
-        if not self.noisy:
-            return 0.0
-        return self.sigmas.view(-1, *([1] * len(shape))) * per_seed_normal(generators, shape)
 
 
 def project(target_atoms: torch.Tensor, probs: torch.Tensor, atoms: torch.Tensor) -> torch.Tensor:
@@ -180,7 +150,7 @@ class CategoricalReturn:
     """Z(s, a) = sum_i p_i(s, a) delta(z_i) over fixed atoms z_1 < ... < z_M.
 
     Bellemare et al. (2017): p = softmax of the network's M outputs per action; the loss is the
-    cross-entropy to the projected target. ``regularized`` adds GE's -KL(q || p) / |B|
+    cross-entropy to the projected target. ``regularized`` adds GE's KL(q || p) / |B|
     (``ge-categorical``: eq. (7) with a categorical likelihood). Acting and the target's a' read
     the mean sum_i p_i z_i.
     """

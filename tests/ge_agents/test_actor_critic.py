@@ -8,7 +8,7 @@ import torch
 import ge_envs  # noqa: F401
 from ge_agents import make_agent
 from ge_agents.posteriors import Noise
-from ge_agents.returns import ge_loss
+from ge_agents.returns import GaussianReturn
 from tests.ge_agents.helpers import run_lockstep
 
 ACTOR_CRITICS = ("ddpg", "ddpg-noisynet", "ddpg-ge")
@@ -124,8 +124,8 @@ def test_ge_critic_loss_is_the_value_learners_ge_loss_on_the_same_tensors():
         target = batch["reward"][..., None] + agent.config.gamma * (
             1 - batch["terminated"][..., None]
         ) * (next_q + sigma * noise.returns)
-        expected = ge_loss(
-            q, target, batch["mask"], sigma, agent.online.neg_kl(critic), 1 / len(agent.buffer)
+        expected = GaussianReturn(sigma).loss(
+            q, target, batch["mask"], agent.online.neg_kl(critic), 1 / len(agent.buffer)
         )
     torch.testing.assert_close(agent.loss(batch, noise), expected)
     hand_loss, hand_grad = agent.loss_and_gradient(batch, noise)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from ge_agents.posteriors import DiracLinear, GaussianLinear, Noise
-from ge_agents.returns import GaussianReturn, PointReturn, ge_loss, squared_td_loss
+from ge_agents.returns import GaussianReturn, PointReturn, squared_td_loss
 
 
 def softplus(x):
@@ -44,11 +44,10 @@ def test_ge_loss_equals_the_hand_computed_formula_for_two_parameters():
         - entropy_hand / replay_size
     )
     q = torch.tensor(q_hand).reshape(1, 2, 1)
-    loss = ge_loss(
+    loss = GaussianReturn(sigma).loss(
         q,
         torch.tensor(targets).reshape(1, 2, 1),
         torch.ones(1, 2, 1),
-        sigma,
         layer.entropy(sigmas),
         1 / replay_size,
     )
@@ -91,7 +90,8 @@ def test_ge_loss_with_a_dirac_posterior_is_dqns_loss():
     dirac = DiracLinear(1, 1, num_seeds=3)
     q, target, mask = torch.randn(3, 5, 1), torch.randn(3, 5, 1), torch.ones(3, 5, 1)
     sigma = 1 / math.sqrt(2)  # 2 sigma^2 = 1
-    ge = ge_loss(q, target, mask, sigma, dirac.entropy(torch.zeros(3, 0)), entropy_scale=1e-3)
+    neg_kl = dirac.entropy(torch.zeros(3, 0))
+    ge = GaussianReturn(sigma).loss(q, target, mask, neg_kl, entropy_scale=1e-3)
     torch.testing.assert_close(ge, squared_td_loss(q, target, mask))
 
 
@@ -103,8 +103,12 @@ def test_masked_heads_only_count_where_the_mask_is_one():
 
 
 def test_gaussian_return_targets_carry_sigma_eps_noise_and_can_drop_it():
-    generators = [torch.Generator().manual_seed(3)]
-    noise = GaussianReturn(0.5).target_noise((10_000, 1), generators)
+    eps = torch.randn((1, 10_000, 1), generator=torch.Generator().manual_seed(3))
+    zeros, next_out = torch.zeros(1, 10_000), torch.zeros(1, 10_000, 1, 2)
+    noise = GaussianReturn(0.5).td_target(zeros, zeros, 1.0, next_out, eps)  # r + sigma eps
     assert noise.std().item() == pytest.approx(0.5, rel=0.03)
-    assert GaussianReturn(0.5, noisy_targets=False).target_noise((4, 1), generators) == 0.0
-    assert PointReturn().target_noise((4, 1), generators) == 0.0
+    # the learner draws the targets' eps only for a noisy return (``Learner._step_noise``)
+    assert not GaussianReturn(0.5, noisy_targets=False).noisy and not PointReturn().noisy
+    assert torch.equal(
+        GaussianReturn(0.5).td_target(zeros, zeros, 1.0, next_out, None), zeros[..., None]
+    )
