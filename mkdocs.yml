@@ -40,6 +40,16 @@ plugins:
               - docs/griffe_doctests.py:BareDoctests
 nav:
   - Home: index.md
+  - Guide:
+      - Environments: environments.md
+      - Agents: agents.md
+      - DDPG with randomized critics: ddpg.md
+      - GE on a bandit: bandit.md
+      - The evaluation protocol: protocol.md
+  - Evidence:
+      - "GE's weight widths, priors and hold": ge-widths.md
+      - Deviations from the papers: deviations.md
+      - Speed: speed.md
   - API reference:
       - ge_envs: api/ge_envs.md
       - ge_agents: api/ge_agents.md
