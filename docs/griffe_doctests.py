@@ -1,9 +1,10 @@
-"""A griffe extension for the API pages: a bare doctest in a docstring renders as code.
+"""A griffe extension for the API pages: a doctest in a docstring's text renders as code.
 
-Google style puts examples under ``Example:``, which mkdocstrings renders as code; a doctest
-written straight into a docstring's text would otherwise be read as Markdown (``>>>`` a
-quotation, ``['a', 'b']`` a link). Each run of lines starting at ``>>>``, up to the next blank
-line, is fenced as a ``pycon`` block; the docstrings themselves (and their doctests) are
+Google style's ``Examples:`` section is parsed by mkdocstrings, which renders its doctests as
+code; a doctest anywhere else (straight in the text, or under ``Example:``, which is not that
+section but an admonition) would be read as Markdown: ``>>>`` a nested quotation, ``['a', 'b']``
+a cross-reference. Each such run of doctest lines, from ``>>>`` to the next blank line, is fenced
+as a ``pycon`` block at its own indentation; the docstrings themselves (and their doctests) are
 unchanged.
 """
 
@@ -15,18 +16,24 @@ import griffe
 
 
 def fence_doctests(text: str) -> str:
-    """``text`` with each unindented doctest block (``>>>`` to the next blank line) fenced."""
+    """``text`` with each doctest block outside an ``Examples:`` section fenced as code."""
     lines, out, i = text.split("\n"), [], 0
+    in_examples = False
     while i < len(lines):
-        if not lines[i].startswith(">>>"):
-            out.append(lines[i])
+        line = lines[i]
+        stripped = line.lstrip()
+        if line and not line[0].isspace():
+            in_examples = line.rstrip() == "Examples:"
+        if in_examples or not stripped.startswith(">>>"):
+            out.append(line)
             i += 1
             continue
-        out.append("```pycon")
-        while i < len(lines) and lines[i].strip():
+        indent = line[: len(line) - len(stripped)]
+        out.append(indent + "```pycon")
+        while i < len(lines) and lines[i].strip() and lines[i].startswith(indent):
             out.append(lines[i])
             i += 1
-        out.append("```")
+        out.append(indent + "```")
     return "\n".join(out)
 
 
