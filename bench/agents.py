@@ -28,22 +28,15 @@ import gymnasium as gym
 import torch
 
 import ge_envs
-from ge_agents import make_agent
+from ge_agents import ALGORITHMS, make_agent
 from ge_agents.posteriors import GroupedLinear, IndependentLinear
 from ge_agents.training import train_lockstep
 
 WARMUP = 500
 BATCH = 64
 TASKS = {"ChainMDP-v0": {"n": 50}, "CartPole-v1": {}}
-ALGORITHMS = {
-    "dqn": ("dqn", {}),
-    "noisynet": ("noisynet", {}),
-    "noisynet-factorized": ("noisynet", {"noise": "factorized"}),
-    "ge": ("ge", {}),
-    "bdqn": ("bdqn", {}),
-    "c51": ("c51", {}),
-    "ge-categorical": ("ge-categorical", {}),
-}
+VARIANTS = {"noisynet-factorized": ("noisynet", {"noise": "factorized"})}
+"""Benchmarked configurations besides the value learners of ``ge_agents.ALGORITHMS``."""
 DEFAULT_ALGORITHMS = ["dqn", "noisynet", "ge", "bdqn", "c51", "ge-categorical"]
 
 
@@ -72,8 +65,8 @@ def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
 
 
 def make_our_agent(name: str, env_id: str, kwargs: dict, seeds: int):
-    """Our agent ``name`` (a key of ``ALGORITHMS``) and one env per seed."""
-    algorithm, config = ALGORITHMS[name]
+    """Our agent ``name`` (an algorithm, or a key of ``VARIANTS``) and one env per seed."""
+    algorithm, config = VARIANTS.get(name, (name, {}))
     envs = [gym.make(env_id, **kwargs) for _ in range(seeds)]
     config = {**config, "learning_starts": WARMUP, "buffer_size": 100_000, "batch_size": BATCH}
     agent = make_agent(
@@ -165,7 +158,8 @@ def main() -> None:
     """Measure every agent on every task and print rates, ratios to SB3 and efficiencies."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="measured env steps per run")
-    parser.add_argument("--algorithms", nargs="+", default=DEFAULT_ALGORITHMS)
+    choices = [n for n, a in ALGORITHMS.items() if not a.actor_critic] + list(VARIANTS)
+    parser.add_argument("--algorithms", nargs="+", default=DEFAULT_ALGORITHMS, choices=choices)
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 8, 16])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS))
     args = parser.parse_args()

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
-
-import gymnasium as gym
 
 import ge_envs
 from ge_envs.chain_mdp import episode_length
@@ -20,10 +17,7 @@ def horizon(env_id: str, env_kwargs: dict[str, Any]) -> int:
     """
     if "max_episode_steps" in env_kwargs:
         return int(env_kwargs["max_episode_steps"])
-    module, _, name = env_id.rpartition(":")
-    if name == "ChainMDP-v0":
+    spec = ge_envs.find_spec(env_id)
+    if spec.id == "ChainMDP-v0":
         return episode_length(int(env_kwargs.get("n", 10)))
-    if module:
-        importlib.import_module(module)  # registers the namespaced ID, as gym.make would
-    gym.register_envs(ge_envs)
-    return gym.spec(name).max_episode_steps or 1
+    return spec.max_episode_steps or 1

@@ -35,23 +35,11 @@ from eval_protocols.metrics import (  # noqa: E402
     state_visit_frequency,
     windowed_return,
 )
+from ge_agents.algorithms import ALGORITHMS  # noqa: E402
 from ge_envs.metrics import PAPER_METRICS  # noqa: E402
 
-# Each built-in algorithm's colour in every figure: distinct hues of the colorblind-safe
-# Okabe-Ito set (seaborn's "colorblind"), brown and black for the categorical learners. Each DDPG
-# variant shares the colour of the value learner its critic is: no protocol holds both (DDPG
-# acts in a Box, the value learners in a discrete space).
-ALGORITHM_COLOURS = {
-    "ge": "#0173b2",  # blue
-    "noisynet": "#de8f05",  # orange
-    "dqn": "#029e73",  # bluish green
-    "bdqn": "#cc78bc",  # reddish purple
-    "c51": "#8c564b",  # brown
-    "ge-categorical": "#000000",  # black
-    "ddpg-ge": "#0173b2",
-    "ddpg-noisynet": "#de8f05",
-    "ddpg": "#029e73",
-}
+# Each built-in algorithm's colour in every figure, as its row says.
+ALGORITHM_COLOURS = {name: algorithm.colour for name, algorithm in ALGORITHMS.items()}
 # Other labels take, in sorted order, the first of these at least MIN_COLOUR_DISTANCE (CIELAB
 # delta E) from the white background and from every colour already taken: the rest of the
 # colorblind set, then tab10's.

@@ -56,8 +56,8 @@ from eval_protocols.results import csv_text, results_text, run_dir, write_text_a
 from eval_protocols.seeds import run_seeds
 from eval_protocols.spec import Protocol, Run, is_outside_agent, load_outside_agent
 from eval_protocols.tuning import select
-from ge_agents import make_agent
-from ge_agents.config import PER_SEED_FIELDS, LearnerConfig
+from ge_agents import ALGORITHMS, make_agent, resolve_config
+from ge_agents.config import PER_SEED_FIELDS
 from ge_agents.run_log import package_versions, steps_per_second
 from ge_agents.training import Episode, result_row, train_lockstep, write_atomic
 
@@ -252,33 +252,19 @@ def _shares_batches(protocol: Protocol, label: str) -> bool:
     )
 
 
-# Relative cost of one lockstep env step (with its gradient step) per algorithm, dqn = 1:
-# measured with bench/agents.py's ``our_rate`` (5 seeds in lockstep, ChainMDP-v0 n=50, one torch
-# thread) on this project's 2-core machine, best of 2 rounds; the ddpg family with bench/ddpg.py
-# (8 seeds, InvertedPendulum-v5) against dqn's rate there. They only order jobs; an outside
-# agent ("module:Class") counts 1.
-STEP_COST = {
-    "dqn": 1.0,
-    "bdqn": 5.0,  # each head owns a hidden layer: ~6x dqn's weights
-    "noisynet": 2.3,
-    "ge": 2.5,
-    "ddpg": 2.1,
-    "ddpg-noisynet": 3.7,
-    "ddpg-ge": 3.9,
-}
-
-
 def expected_cost(job: Job) -> float:
     """The expected compute of ``job`` in arbitrary units, to order jobs (not to predict time).
 
-    Training steps per seed (episodes x horizon) times the algorithm's ``STEP_COST`` times
+    Training steps per seed (episodes x horizon) times the algorithm's ``step_cost`` (an outside
+    agent counts 1) times
     sqrt(seeds): a lockstep step batches the seeds' networks, so S seeds cost far less than S
     single-seed steps (bench/agents.py: 5 seeds cost 1.5x to 2.1x one seed, 8 seeds 1.9x to 3x).
     Eval episodes are left out: they are greedy forward passes, no gradient steps.
     """
     protocol = job.protocol
     steps = protocol.budget.episodes * horizon(protocol.env_id, protocol.env_kwargs)
-    return steps * STEP_COST.get(job.algorithm, 1.0) * math.sqrt(len(job.members))
+    cost = 1.0 if is_outside_agent(job.algorithm) else ALGORITHMS[job.algorithm].step_cost
+    return steps * cost * math.sqrt(len(job.members))
 
 
 def schedule(jobs: Iterable[Job]) -> list[Job]:
@@ -551,10 +537,10 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
 
 
 def _resolved_config(algorithm: str, config: dict) -> dict | None:
-    """Every field of a built-in algorithm's config, with its defaults (None: an outside agent)."""
+    """Every field of a built-in algorithm's config as it ran (None: an outside agent)."""
     if is_outside_agent(algorithm):
         return None
-    return dataclasses.asdict(LearnerConfig.from_dict(config))
+    return dataclasses.asdict(resolve_config(algorithm, config))
 
 
 def _load_checkpoint(job: Job) -> dict | None:

@@ -246,9 +246,12 @@ def _check_agent(source: str, path: str, value: Any) -> AgentSpec:
 def _check_env(source: str, value: Any) -> tuple[str, dict, gym.Space]:
     value = _check_keys(source, "env", value, ENV_KEYS, required=("id",))
     env_id, kwargs = value["id"], value.get("kwargs", {}) or {}
-    gym.register_envs(ge_envs)
-    if not isinstance(env_id, str) or env_id not in gym.registry:
-        _fail(source, "env.id", f"unknown env ID {env_id!r}; e.g. {list(ge_envs.ENV_IDS)}")
+    if not isinstance(env_id, str):
+        _fail(source, "env.id", f"must be an env ID (text), got {env_id!r}")
+    try:
+        ge_envs.find_spec(env_id)
+    except ValueError as error:
+        _fail(source, "env.id", str(error))
     if not isinstance(kwargs, dict):
         _fail(source, "env.kwargs", f"must be a mapping, got {kwargs!r}")
     try:

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 import ge_envs
-from ge_agents.algorithms import ALGORITHMS, action_mismatch, make_agent
+from ge_agents.algorithms import ALGORITHMS, action_mismatch, make_agent, resolve_config
 from ge_agents.config import LearnerConfig
 from ge_agents.run_log import (
     ScalarWriter,
@@ -111,9 +111,10 @@ def build_parser() -> Parser:
 
 def make_envs(env_id: str, env_kwargs: dict[str, Any], count: int) -> list[gym.Env]:
     """Make ``count`` envs of ``env_id``; an unknown ID or bad kwarg is a ``UsageError``."""
-    gym.register_envs(ge_envs)
-    if env_id not in gym.registry:
-        raise UsageError(f"unknown env ID {env_id!r}; e.g. {', '.join(ge_envs.ENV_IDS[:4])}")
+    try:
+        ge_envs.find_spec(env_id)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
     try:
         return [gym.make(env_id, **env_kwargs) for _ in range(count)]
     except (TypeError, ValueError) as error:
@@ -220,7 +221,7 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> None:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     try:
-        config = LearnerConfig.from_dict(parse_assignments(args.set, "--set"))
+        config = resolve_config(args.algorithm, parse_assignments(args.set, "--set"))
     except (TypeError, ValueError) as error:
         raise UsageError(f"--set: {error}") from error
     env_kwargs = parse_assignments(args.env_kwargs, "--env-kwargs")

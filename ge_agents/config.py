@@ -27,9 +27,11 @@ class LearnerConfig:
     """Hyperparameters of the generic learner (Algorithm 1) and its instances.
 
     The paper gives no defaults; they come from the first author's earlier code unless a field
-    says otherwise. Fields an algorithm does not use are ignored by it (``epsilon`` by everything
-    but ``dqn``, ``sigma`` by everything but ``ge`` and ``ddpg-ge``, the actor's fields by the
-    value learners).
+    says otherwise. An algorithm's row may set some of them (``Algorithm.defaults``: ``ge``
+    holds its noise 10 steps, ``ge-paper`` is the paper's exact GE); ``resolve_config`` applies
+    them. Fields an algorithm does not use are ignored by it (``epsilon`` by everything but the
+    epsilon-greedy ``dqn`` and ``c51``, ``sigma`` by everything but the Gaussian-return ``ge``,
+    ``ge-paper`` and ``ddpg-ge``, the actor's fields by the value learners).
     """
 
     learning_rate: float = 1e-3
@@ -47,7 +49,8 @@ class LearnerConfig:
     hidden_sizes: tuple[int, ...] = (100, 100)
     """Hidden layers of the ReLU MLP (first author's code: 2 x 100)."""
     epsilon: float = 0.1
-    """Exploration rate of epsilon-greedy ``dqn``, constant (the paper, Section 6.1)."""
+    """Exploration rate of the epsilon-greedy ``dqn`` and ``c51``, constant (the paper,
+    Section 6.1)."""
     sigma: float = 0.01
     """GE's fixed return std: Z(s, a) = N(Q(s, a), sigma^2) (Section 4.3). 0.01 is in the paper's
     grid (log10 sigma in [-8, -1]) and was chosen with ``prior_scale`` by this package's
@@ -61,14 +64,16 @@ class LearnerConfig:
     weight, one theta per forward pass of the minibatch, the std learned directly, means from
     U(+-sqrt(3 / fan_in)); ``factorized``, their factorized noise (sigma_0 = 0.5), which they used
     for DQN; or ``ge``, GE's layer: std softplus(rho), a fresh theta per minibatch element (local
-    reparameterization), means from PyTorch's init, so that ``noisynet`` is exactly GE without the
-    KL term and the targets' sigma eps (the paper's Section 5)."""
+    reparameterization), means from PyTorch's init: GE's q_phi with a point return, which drops
+    GE's KL term, the 1 / (2 sigma^2) of its Gaussian likelihood and the targets' sigma eps (the
+    paper's Section 5); ``noisynet`` also draws fresh noise every step where ``ge`` holds it."""
     resample: str | int | None = None
-    """When acting draws theta ~ q: every ``step`` (Algorithm 2), once per ``episode``, or an
-    integer k: at the start of each episode and after every k steps in it (theta held for k
-    steps). None means the algorithm's own (``Algorithm.resample``), resolved when the agent is
-    built: ``ge`` and ``ge-categorical`` hold theta ``algorithms.GE_HOLD`` = 10 steps (why there),
-    ``noisynet`` draws it every step (Fortunato et al. 2018)."""
+    """When acting draws the noise eps of theta = mu + sigma_theta eps: every ``step``
+    (Algorithm 2), once per ``episode``, or an integer k: at the start of each episode and after
+    every k steps in it (the noise held for k steps; theta still moves with each update). None
+    means the algorithm's own (``Algorithm.defaults``), resolved when the agent is built:
+    ``ge`` and ``ge-categorical`` hold it ``algorithms.GE_HOLD`` = 10 steps (why there),
+    ``noisynet`` and ``ge-paper`` draw it every step."""
     entropy_scale: float | None = None
     """Weight of H(q) (or -KL(q || p) with ``prior_scale``) in GE's loss; None means 1 / |B|,
     the replay size (the minibatch estimate of eq. (7) divided by |B|)."""
@@ -126,8 +131,9 @@ class LearnerConfig:
     actor and critic (TD3's DDPG baseline; Lillicrap et al. 2016: 0.001); ``target_update_period``
     is not used."""
     action_noise: float = 0.1
-    """``ddpg``: std of its Gaussian action noise, as a fraction of the largest action (TD3's
-    DDPG baseline, Fujimoto et al. 2018); the randomized critics add no action noise."""
+    """``ddpg``: std of its Gaussian action noise, as a fraction of the action space's half
+    range (high - low) / 2 (TD3's DDPG baseline, Fujimoto et al. 2018, scale by the largest
+    action, the same for a symmetric range); the randomized critics add no action noise."""
 
     def __post_init__(self) -> None:
         check_fields(self)

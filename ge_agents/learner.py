@@ -198,16 +198,6 @@ ADDED_FIELDS = {"target_action": "sampled"}
 """Config fields added since the state format, each with the value that runs as before it."""
 
 
-def _with_acting_hold(config: LearnerConfig, algorithm: Algorithm) -> LearnerConfig:
-    """``config`` with ``resample`` None made the algorithm's own (GE: theta held 10 steps).
-
-    The agent, its saved files and its run records then say what it does.
-    """
-    if config.resample is not None:
-        return config
-    return config.replace(resample=algorithm.resample)
-
-
 def with_added_fields(record: dict | list[dict], regularized: bool) -> dict | list[dict]:
     """A saved config record, with the fields added since it was saved at their old values.
 
@@ -281,7 +271,9 @@ class Learner:
     ):
         self.seeds = [int(s) for s in seeds]
         configs = list(config) if isinstance(config, Sequence) else [config] * len(seeds)
-        self.seed_configs = [_with_acting_hold(c, algorithm) for c in configs]
+        self.seed_configs = configs  # resolved for the algorithm (``resolve_config``)
+        if any(c.resample is None for c in configs):
+            raise ValueError("resample is None: resolve the config with resolve_config first")
         if len(self.seed_configs) != len(self.seeds):
             raise ValueError(f"{len(self.seed_configs)} configs for {len(self.seeds)} seeds")
         self.algorithm, self.config = algorithm, shared_config(self.seed_configs)

@@ -7,7 +7,7 @@ works without the import.
 from ge_envs.bandit import GaussianBanditEnv
 from ge_envs.chain_mdp import ChainMDPEnv, ChainMDPVectorEnv
 from ge_envs.metrics import paper_metric
-from ge_envs.registration import ENV_IDS, register_all
+from ge_envs.registration import ENV_IDS, find_spec, register_all
 from ge_envs.sparse import SPARSE_TASKS, SparseReward
 
 __all__ = [
@@ -17,6 +17,7 @@ __all__ = [
     "ChainMDPVectorEnv",
     "GaussianBanditEnv",
     "SparseReward",
+    "find_spec",
     "paper_metric",
 ]
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib
+
 import gymnasium as gym
-from gymnasium.envs.registration import WrapperSpec
+from gymnasium.envs.registration import EnvSpec, WrapperSpec
 
 from ge_envs.sparse import SPARSE_TASKS
 
@@ -48,3 +50,28 @@ def register_all() -> None:
 
 
 ENV_IDS = ("ChainMDP-v0", *SPARSE_TASKS, "GaussianBandit-v0")
+
+
+def find_spec(env_id: str) -> EnvSpec:
+    """The registered spec of ``env_id``: one of ours, any registered ID, or ``module:ID``.
+
+    A ``module:ID`` (Gymnasium's convention, ``gym.make("my_package.envs:MyEnv-v0")``) imports
+    ``module`` first, which registers ``ID``. An ID still unknown, or a module that cannot be
+    imported, is a ``ValueError`` that names it.
+
+    >>> find_spec("ge_envs:ChainMDP-v0").id
+    'ChainMDP-v0'
+    """
+    module, _, name = env_id.rpartition(":")
+    if module:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise ValueError(
+                f"cannot import {module!r}, the module of env ID {env_id!r} ({error}); it must "
+                "be importable: installed, or in a folder on PYTHONPATH"
+            ) from error
+    if name not in gym.registry:
+        where = f" once {module!r} is imported" if module else ""
+        raise ValueError(f"unknown env ID {env_id!r}{where}; e.g. {', '.join(ENV_IDS)}")
+    return gym.registry[name]

@@ -10,8 +10,8 @@ name: categorical-chain-n50
 description: GE with a Gaussian or a categorical return, Chain MDP with 50 states
 env: {id: ChainMDP-v0, kwargs: {n: 50}}
 agents:
-  ge: {algorithm: ge, config: {prior_scale: null, sigma: 0.1, resample: step}}
-  ge-categorical: {algorithm: ge-categorical, config: {prior_scale: null, resample: step, v_min: 0.0, v_max: 100.0}}
+  ge: {algorithm: ge-paper}  # the paper's Algorithm 2 exactly: flat prior, sigma 0.1, theta drawn each step
+  ge-categorical: {algorithm: ge-categorical-paper, config: {v_min: 0.0, v_max: 100.0}}  # flat prior, theta drawn each step
   c51: {algorithm: c51, config: {v_min: 0.0, v_max: 100.0}}
   noisynet: {algorithm: noisynet}
 seeds: 5

@@ -1,7 +1,7 @@
 # The paper's open question on Sparse CartPole: does relaxing GE's Gaussian return to a categorical
 # one help? ge (Gaussian Z) against ge-categorical (C51's categorical Z, the same Gaussian q and
 # eq. (7)), with c51 and noisynet for reference; both GE variants at the defaults (Gaussian
-# prior, prior_scale 3 (hidden layers 0.3), theta held 10 steps). Support: reward -1 on failure, so returns lie in [-1, 0]: 51 atoms on [-1.0, 0.0].
+# prior, prior_scale 3 (hidden layers 0.3), its noise held 10 steps). Support: reward -1 on failure, so returns lie in [-1, 0]: 51 atoms on [-1.0, 0.0].
 # `ge-eval report` gives P(ge-categorical > ge) with a 95% CI.
 # Full budget: 10 iterations of 20 episodes, 5 seeds.
 name: categorical-sparse-cartpole

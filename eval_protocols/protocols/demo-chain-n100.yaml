@@ -6,7 +6,7 @@ name: demo-chain-n100
 description: GE vs DQN on a 100-state chain (demo)
 env: {id: ChainMDP-v0, kwargs: {n: 100}}
 agents:
-  ge: {algorithm: ge, config: {prior_scale: null, sigma: 0.1, resample: step}}
+  ge: {algorithm: ge-paper}  # the paper's Algorithm 2 exactly: flat prior, sigma 0.1, theta drawn each step
   dqn: {algorithm: dqn}
 seeds: 4
 budget: {iterations: 10, episodes_per_iteration: 20, eval_episodes: 1}

@@ -7,7 +7,7 @@ name: fig2c-chain-n100
 description: Figure 2c, Chain MDP with 100 states
 env: {id: ChainMDP-v0, kwargs: {n: 100}}
 agents:
-  ge: {algorithm: ge, config: {prior_scale: null, sigma: 0.1, resample: step}}  # the paper's GE exactly (flat prior)
+  ge: {algorithm: ge-paper}  # the paper's Algorithm 2 exactly: flat prior, sigma 0.1, theta drawn each step
   noisynet: {algorithm: noisynet}
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
   bdqn: {algorithm: bdqn}

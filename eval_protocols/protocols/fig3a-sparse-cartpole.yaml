@@ -6,7 +6,7 @@ name: fig3a-sparse-cartpole
 description: Figure 3a, Sparse CartPole
 env: {id: SparseCartPole-v0}
 agents:
-  ge: {algorithm: ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01, theta held 10 steps
+  ge: {algorithm: ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01, its noise held 10 steps
   noisynet: {algorithm: noisynet}
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
 seeds: 5

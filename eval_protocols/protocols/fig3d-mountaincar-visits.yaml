@@ -6,7 +6,7 @@ name: fig3d-mountaincar-visits
 description: Figure 3d, visit trajectories on Sparse MountainCar after 10 and 30 iterations
 env: {id: SparseMountainCar-v0}
 agents:
-  ge: {algorithm: ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01, theta held 10 steps
+  ge: {algorithm: ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01, its noise held 10 steps
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
 seeds: 5
 budget: {iterations: 30, episodes_per_iteration: 20}

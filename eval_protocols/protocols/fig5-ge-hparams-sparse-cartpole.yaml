@@ -9,7 +9,7 @@ name: fig5-ge-hparams-sparse-cartpole
 description: Figure 5, GE's rho and sigma on Sparse CartPole
 env: {id: SparseCartPole-v0}
 agents:
-  ge: {algorithm: ge, config: {prior_scale: null, resample: step}}
+  ge: {algorithm: ge-paper}  # the grid sets sigma
 seeds: 5
 budget: {iterations: 10, episodes_per_iteration: 20, eval_episodes: 1}
 metrics: {window: 20}
