@@ -12,7 +12,7 @@ from eval_protocols.runner import run_protocol
 @pytest.mark.slow
 def test_the_demo_shows_ge_solving_the_100_state_chain_where_dqn_does_not(tmp_path):
     protocol = spec.load("demo-chain-n100")
-    statuses = run_protocol(protocol, tmp_path, jobs=2, progress=False)
+    statuses = run_protocol(protocol, tmp_path, progress=False)
     assert set(statuses.values()) == {"done"} and len(statuses) == 8
     results = load_results(tmp_path / protocol.name)
     train = results[results["phase"] == "train"]

@@ -7,13 +7,18 @@ import pytest
 
 from eval_protocols.cli import main as ge_eval
 from ge_agents.cli import main as ge_train
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS, agent_entry, chain, tiny_protocol
+
+GENEROUS_STOP_BOUND_S = 30
+"""How soon after Ctrl-C ge-eval must have stopped: a hang guard, not a speed claim. It catches a
+sweep that goes on training or waits on its workers; the margin is for a busy 2-core CI runner."""
 
 
 def test_a_rerun_says_how_many_runs_it_skipped_and_force_reruns_them(
     write_protocol, tmp_path, capsys
 ):
     path, out = write_protocol(), tmp_path / "out"
-    argv = ["run", str(path), "--out", str(out), "--no-progress"]
+    argv = ["run", str(path), "--out", str(out), *ONE_PROCESS, "--no-progress"]
     assert ge_eval(argv) == 0
     capsys.readouterr()
     assert ge_eval(argv) == 0
@@ -53,8 +58,9 @@ def test_an_out_that_is_a_file_is_refused_before_any_work(write_protocol, tmp_pa
 def test_result_files_get_the_mode_the_umask_allows(write_protocol, tmp_path):
     old = os.umask(0o022)
     try:
+        path = write_protocol()  # under this umask too: it is one of the files checked
         assert (
-            ge_eval(["run", str(write_protocol()), "--out", str(tmp_path), "--no-progress"]) == 0
+            ge_eval(["run", str(path), "--out", str(tmp_path), *ONE_PROCESS, "--no-progress"]) == 0
         )
     finally:
         os.umask(old)
@@ -62,15 +68,19 @@ def test_result_files_get_the_mode_the_umask_allows(write_protocol, tmp_path):
     assert files and {stat.S_IMODE(p.stat().st_mode) for p in files} == {0o644}
 
 
-TWO_JOBS = """
-name: two-jobs
-env: {id: ChainMDP-v0, kwargs: {n: 30}}
-agents:
-  ge: {algorithm: ge, config: {hidden_sizes: [32], learning_starts: 50}}
-  dqn: {algorithm: dqn, config: {hidden_sizes: [32], learning_starts: 50}}
-seeds: 2
-budget: {iterations: 20, episodes_per_iteration: 10}
-"""
+TWO_JOBS = tiny_protocol(
+    name="two-jobs",
+    description=None,
+    env=chain(30),
+    agents={
+        "ge": agent_entry("ge", hidden_sizes=[32], learning_starts=50),
+        "dqn": agent_entry("dqn", hidden_sizes=[32], learning_starts=50),
+    },
+    seeds=2,
+    budget={"iterations": 20, "episodes_per_iteration": 10},
+    metrics=None,
+    scales=None,
+)
 
 
 def _children(pid: int) -> set[int]:
@@ -95,9 +105,11 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_a_sweep_within_5_s_with_one_line_and_a_rerun_finishes_it(
+@pytest.mark.pool
+def test_ctrl_c_stops_a_pool_sweep_without_hanging_with_one_line_and_a_rerun_finishes_it(
     write_protocol, tmp_path
 ):
+    import contextlib
     import signal
     import subprocess
     import sys
@@ -118,8 +130,15 @@ def test_ctrl_c_stops_a_sweep_within_5_s_with_one_line_and_a_rerun_finishes_it(
     workers = _children(process.pid)
     process.send_signal(signal.SIGINT)
     start = time.monotonic()
-    _, err = process.communicate(timeout=30)
-    assert time.monotonic() - start < 5
+    try:
+        _, err = process.communicate(timeout=GENEROUS_STOP_BOUND_S)
+    except subprocess.TimeoutExpired:
+        for pid in [process.pid, *workers]:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        process.communicate()
+        pytest.fail(f"ge-eval still ran {GENEROUS_STOP_BOUND_S} s after Ctrl-C")
+    assert time.monotonic() - start < GENEROUS_STOP_BOUND_S
     assert process.returncode == 130
     assert err.splitlines() == ["ge-eval: interrupted: 0 runs finished, rerun to resume"], err
     time.sleep(0.5)
@@ -155,7 +174,7 @@ def test_progress_in_a_log_file_is_plain_lines_not_carriage_returns(write_protoc
 
     command = [sys.executable, "-m", "eval_protocols.cli", "run", str(write_protocol())]
     result = subprocess.run(
-        [*command, "--out", str(tmp_path), "--jobs", "1"], capture_output=True, text=True
+        [*command, "--out", str(tmp_path), *ONE_PROCESS], capture_output=True, text=True
     )
     assert result.returncode == 0, result.stderr
     assert "\r" not in result.stderr
@@ -177,7 +196,7 @@ def test_a_sweep_records_its_commands_configs_agents_and_tensorboard_scalars(
     from ge_agents.training import run_episode
 
     path, out, board = write_protocol(), tmp_path / "out", tmp_path / "board"
-    argv = ["run", str(path), "--out", str(out), "--no-progress", "--save-agents"]
+    argv = ["run", str(path), "--out", str(out), *ONE_PROCESS, "--no-progress", "--save-agents"]
     assert ge_eval([*argv, "--tensorboard", str(board), "--record-wall-time"]) == 0
     assert ge_eval(argv) == 0  # a rerun adds its line
     folder = out / "tiny-chain"

@@ -3,7 +3,6 @@ distinct colours per agent (the same in every figure), labelled panels and the C
 """
 
 import itertools
-import textwrap
 from types import SimpleNamespace
 
 import matplotlib.collections
@@ -16,41 +15,35 @@ import pytest
 from eval_protocols import plots, spec
 from eval_protocols.results import load_results
 from eval_protocols.runner import run_protocol
+from tests.eval_protocols.protocol_helpers import agent_entry, tiny_protocol
 
-SMALL = "{hidden_sizes: [16], learning_starts: 10}"
-FOUR_AGENTS = f"""
-name: tiny-figures
-description: four agents on a tiny chain
-env: {{id: ChainMDP-v0, kwargs: {{n: 5}}}}
-agents:
-  ge: {{algorithm: ge, config: {SMALL}}}
-  noisynet: {{algorithm: noisynet, config: {SMALL}}}
-  dqn: {{algorithm: dqn, config: {SMALL}}}
-  bdqn: {{algorithm: bdqn, config: {SMALL}}}
-seeds: 3
-budget: {{iterations: 3, episodes_per_iteration: 2, eval_episodes: 2}}
-metrics: {{window: 2, state_visits: true}}
-"""
-GRID = f"""
-name: tiny-grid
-description: a grid agent beside a plain one
-env: {{id: ChainMDP-v0, kwargs: {{n: 5}}}}
-agents:
-  ge: {{algorithm: ge, config: {SMALL}}}
-  dqn: {{algorithm: dqn, config: {SMALL}}}
-seeds: 2
-budget: {{iterations: 2, episodes_per_iteration: 2, eval_episodes: 1}}
-metrics: {{window: 2}}
-grid:
-  ge: {{rho: [-7.0, -1.0], sigma: [1.0e-5, 1.0e-1]}}
-"""
+SMALL = {"hidden_sizes": [16], "learning_starts": 10}
+FOUR_AGENTS = tiny_protocol(
+    name="tiny-figures",
+    description="four agents on a tiny chain",
+    agents={a: agent_entry(a, **SMALL) for a in ("ge", "noisynet", "dqn", "bdqn")},
+    seeds=3,
+    budget={"iterations": 3, "episodes_per_iteration": 2, "eval_episodes": 2},
+    metrics={"window": 2, "state_visits": True},
+    scales=None,
+)
+GRID = tiny_protocol(
+    name="tiny-grid",
+    description="a grid agent beside a plain one",
+    agents={a: agent_entry(a, **SMALL) for a in ("ge", "dqn")},
+    seeds=2,
+    budget={"iterations": 2, "episodes_per_iteration": 2, "eval_episodes": 1},
+    metrics={"window": 2},
+    scales=None,
+    grid={"ge": {"rho": [-7.0, -1.0], "sigma": [1.0e-5, 1.0e-1]}},
+)
 AGENTS = ["bdqn", "dqn", "ge", "noisynet"]
 
 
 def _run(tmp_path_factory, text: str):
     out = tmp_path_factory.mktemp("figures")
     path = out / "protocol.yaml"
-    path.write_text(textwrap.dedent(text))
+    path.write_text(text)
     protocol = spec.load(str(path))
     run_protocol(protocol, out, progress=False)
     return out / protocol.name

@@ -6,6 +6,7 @@ import numpy as np
 
 from eval_protocols import spec
 from eval_protocols.runner import run_protocol
+from tests.eval_protocols.protocol_helpers import agent_entry, chain, tiny_protocol
 
 
 class RandomAgent:
@@ -30,25 +31,29 @@ class RandomAgent:
         return {}
 
 
+OUTSIDE = "tests.eval_protocols.test_outside_agent:RandomAgent"  # as a protocol names it
+
+
 def test_a_random_outside_agent_runs_through_the_protocol(write_protocol, tmp_path):
-    path = write_protocol(
-        """
-        name: outside
-        env: {id: ChainMDP-v0, kwargs: {n: 4}}
-        agents:
-          random: {algorithm: "tests.eval_protocols.test_outside_agent:RandomAgent", config: {right_bias: 1.0}}
-          dqn: {algorithm: dqn, config: {hidden_sizes: [8], learning_starts: 10}}
-        seeds: 2
-        budget: {iterations: 2, episodes_per_iteration: 2, eval_episodes: 1}
-        """
+    text = tiny_protocol(
+        name="outside",
+        description=None,
+        env=chain(4),
+        agents={
+            "random": agent_entry(OUTSIDE, right_bias=1.0),
+            "dqn": agent_entry("dqn", hidden_sizes=[8], learning_starts=10),
+        },
+        seeds=2,
+        budget={"iterations": 2, "episodes_per_iteration": 2, "eval_episodes": 1},
+        metrics=None,
+        scales=None,
     )
+    path = write_protocol(text)
     statuses = run_protocol(spec.load(str(path)), tmp_path, progress=False)
     assert set(statuses.values()) == {"done"} and len(statuses) == 4
     with open(tmp_path / "outside" / "runs" / "random" / "seed-1.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6 and {r["algorithm"] for r in rows} == {
-        "tests.eval_protocols.test_outside_agent:RandomAgent"
-    }
+    assert len(rows) == 6 and {r["algorithm"] for r in rows} == {OUTSIDE}
     assert all(float(r["return"]) == 11.0 for r in rows)  # always right is optimal
 
 

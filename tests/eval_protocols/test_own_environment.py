@@ -10,6 +10,7 @@ import pytest
 
 from eval_protocols.cli import main as ge_eval
 from ge_agents.cli import main as ge_train
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS
 
 # The user's module: an env class and its registration, run when the module is imported.
 OWN_ENVS = '''
@@ -70,7 +71,7 @@ def test_ge_eval_runs_a_protocol_whose_env_is_registered_on_import_of_its_module
     path = tmp_path / "own-env.yaml"
     path.write_text(textwrap.dedent(PROTOCOL))
     out = tmp_path / "out"
-    assert ge_eval(["run", str(path), "--out", str(out), "--no-progress"]) == 0
+    assert ge_eval(["run", str(path), "--out", str(out), *ONE_PROCESS, "--no-progress"]) == 0
     assert "own_envs" in sys.modules
     with open(out / "own-env" / "runs" / "dqn" / "seed-0.csv", newline="") as f:
         rows = list(csv.DictReader(f))

@@ -7,6 +7,7 @@ from eval_protocols import plots, spec
 from eval_protocols.cli import main
 from eval_protocols.results import load_results
 from eval_protocols.runner import run_protocol
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS
 
 
 @pytest.fixture(scope="module")
@@ -166,8 +167,8 @@ def test_visits_protocol_plots_figure_2d(tmp_path):
 
 def test_figure_4c_quick_writes_results_and_draws_the_episode_length_curves(tmp_path, capsys):
     name = "fig4c-sparse-invertedpendulum"
-    argv = ["run", name, "--scale", "quick", "--out", str(tmp_path), "--no-progress"]
-    assert main([*argv, "--jobs", "2"]) == 0
+    argv = ["run", name, "--scale", "quick", "--out", str(tmp_path), *ONE_PROCESS, "--no-progress"]
+    assert main(argv) == 0
     folder = tmp_path / name
     frame = load_results(folder)
     assert sorted(frame["agent"].unique()) == ["ddpg", "ddpg-ge", "ddpg-noisynet"]
@@ -184,7 +185,7 @@ def test_figure_4c_quick_writes_results_and_draws_the_episode_length_curves(tmp_
 def test_figure_5_quick_draws_both_sensitivity_panels_from_the_grid(tmp_path):
     name = "fig5-ge-hparams-sparse-cartpole"
     protocol = spec.load(name, "quick")
-    run_protocol(protocol, tmp_path, jobs=2, progress=False)
+    run_protocol(protocol, tmp_path, progress=False)
     folder = tmp_path / name
     assert main(["plot", str(folder)]) == 0
     assert (folder / "sensitivity-ge.png").stat().st_size > 1000
@@ -211,8 +212,8 @@ def test_figure_5_quick_draws_both_sensitivity_panels_from_the_grid(tmp_path):
 def test_the_categorical_protocols_quick_scales_run_plot_and_report_the_improvement(
     name, tmp_path, capsys
 ):
-    argv = ["run", name, "--scale", "quick", "--out", str(tmp_path), "--no-progress"]
-    assert main([*argv, "--jobs", "2"]) == 0
+    argv = ["run", name, "--scale", "quick", "--out", str(tmp_path), *ONE_PROCESS, "--no-progress"]
+    assert main(argv) == 0
     folder = tmp_path / name
     assert main(["plot", str(folder)]) == 0
     assert (folder / "curves.png").stat().st_size > 1000

@@ -1,7 +1,5 @@
 """The rliable hand-off: score matrices from results folders, their checks, normalisation, plots."""
 
-import textwrap
-
 import gymnasium as gym
 import numpy as np
 import pandas as pd
@@ -18,26 +16,30 @@ from eval_protocols.metrics import (
 from eval_protocols.results import write_results
 from ge_envs.chain_mdp import RIGHT_END_REWARD, STEPS_IN_GOAL
 from ge_envs.sparse import SPARSE_TASKS
+from tests.eval_protocols.protocol_helpers import chain, tiny_protocol
 
-PROTOCOL = """
-name: {name}
-description: a fake {name} for tests
-env: {env}
-agents:
-  ge: {{algorithm: ge}}
-  dqn: {{algorithm: dqn}}
-seeds: 3
-budget: {{iterations: 2, episodes_per_iteration: 2}}
-metrics: {{window: 2}}
-"""
-CHAIN = "{id: ChainMDP-v0, kwargs: {n: 5}}"
+CHAIN = chain(5)
+
+
+def fake_protocol(name, env):
+    """The protocol text of a fake results folder: ge and dqn at their defaults, 3 seeds."""
+    return tiny_protocol(
+        name=name,
+        description=f"a fake {name} for tests",
+        env=env,
+        agents={"ge": {"algorithm": "ge"}, "dqn": {"algorithm": "dqn"}},
+        seeds=3,
+        budget={"iterations": 2, "episodes_per_iteration": 2},
+        metrics={"window": 2},
+        scales=None,
+    )
 
 
 def write_folder(out, name, runs, env=CHAIN, env_id="ChainMDP-v0"):
     """A results folder OUT/<name> without training: runs = {agent: [per-episode metrics]}."""
     folder = out / name
     folder.mkdir(parents=True)
-    (folder / "protocol.yaml").write_text(textwrap.dedent(PROTOCOL.format(name=name, env=env)))
+    (folder / "protocol.yaml").write_text(fake_protocol(name, env))
     for agent, per_seed in runs.items():
         (folder / "runs" / agent).mkdir(parents=True)
         for seed, values in enumerate(per_seed):
@@ -135,7 +137,7 @@ def test_normalisation_maps_each_task_by_its_bounds(tmp_path):
         tmp_path,
         "acrobot",
         {"ge": [[-60, -60, -30, -10]] * 3, "dqn": [[-60] * 4] * 3},
-        env="{id: SparseAcrobot-v0, kwargs: {max_episode_steps: 60}}",
+        env={"id": "SparseAcrobot-v0", "kwargs": {"max_episode_steps": 60}},
         env_id="SparseAcrobot-v0",
     )
     matrices = score_matrices([chain, acrobot], normalize=True)

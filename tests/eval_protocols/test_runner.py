@@ -8,11 +8,14 @@ from eval_protocols import spec
 from eval_protocols.cli import main
 from eval_protocols.results import RESULT_COLUMNS
 from eval_protocols.runner import RunOptions, plan, run_protocol
-from tests.eval_protocols.conftest import TINY
-
-
-def csv_bytes(out):
-    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("seed-*.csv"))}
+from tests.eval_protocols.protocol_helpers import (
+    ONE_PROCESS,
+    agent_entry,
+    chain,
+    csv_bytes,
+    tiny_fields,
+    tiny_protocol,
+)
 
 
 def run(path, out, jobs=1, scale=None):
@@ -67,6 +70,7 @@ def test_the_training_log_has_a_row_per_iteration_with_the_loss_and_the_widths_o
         assert all(np.isfinite(float(r["loss"])) for r in rows)
 
 
+@pytest.mark.pool
 def test_same_protocol_twice_and_with_1_or_2_jobs_gives_byte_identical_csvs(tiny, tmp_path):
     run(tiny, tmp_path / "a", jobs=1)
     run(tiny, tmp_path / "b", jobs=1)
@@ -94,21 +98,19 @@ def test_a_finished_sweep_rerun_does_no_training(tiny, tmp_path, monkeypatch):
     run(tiny, tmp_path)
     protocol = spec.load(str(tiny))
     assert plan(protocol, tmp_path) == []
-    import eval_protocols.runner as runner
+    import eval_protocols.lockstep as lockstep
 
-    monkeypatch.setattr(runner, "train_lockstep", lambda *a, **k: pytest.fail("trained"))
+    monkeypatch.setattr(lockstep, "train_lockstep", lambda *a, **k: pytest.fail("trained"))
     assert run(tiny, tmp_path) == {}
 
 
 def test_a_failing_run_leaves_its_reason_the_others_finish_and_the_exit_is_non_zero(
     write_protocol, tmp_path, capsys
 ):
-    text = TINY.replace(
-        "dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}",
-        "dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20, learning_rate: 1.0e+12}}",
-    )
-    path = write_protocol(text)
-    assert main(["run", str(path), "--out", str(tmp_path), "--jobs", "1", "--no-progress"]) == 1
+    agents = tiny_fields()["agents"]
+    agents["dqn"]["config"]["learning_rate"] = 1.0e12
+    path = write_protocol(tiny_protocol(agents=agents))
+    assert main(["run", str(path), "--out", str(tmp_path), *ONE_PROCESS, "--no-progress"]) == 1
     out = capsys.readouterr().out
     runs = tmp_path / "tiny-chain" / "runs"
     for seed in range(3):
@@ -122,31 +124,35 @@ def test_a_failing_run_leaves_its_reason_the_others_finish_and_the_exit_is_non_z
 def test_an_exception_in_a_run_is_recorded_and_the_sweep_goes_on(
     write_protocol, tmp_path, monkeypatch
 ):
-    import eval_protocols.runner as runner
+    import eval_protocols.lockstep as lockstep
 
-    original = runner._make_agent
+    original = lockstep._make_agent
 
     def broken(job, env, seeds):
         if job.members[0][0].agent == "dqn":
             raise RuntimeError("boom")
         return original(job, env, seeds)
 
-    monkeypatch.setattr(runner, "_make_agent", broken)
+    monkeypatch.setattr(lockstep, "_make_agent", broken)
     statuses = run(write_protocol(), tmp_path)
     assert statuses["dqn/seed-0"] == "RuntimeError: boom" and statuses["ge/seed-0"] == "done"
     reason = (tmp_path / "tiny-chain" / "runs" / "dqn" / "seed-0.failed.txt").read_text()
     assert "Traceback" in reason and "boom" in reason
 
 
+def one_small_dqn(**changes):
+    """A tiny protocol of one small DQN on one seed, without TINY's metrics unless given."""
+    small = {"dqn": agent_entry("dqn", hidden_sizes=[8], learning_starts=10)}
+    fields = {"description": None, "agents": small, "seeds": 1, "metrics": None, "scales": None}
+    return tiny_protocol(**(fields | changes))
+
+
 def test_sparse_task_metric_is_the_papers(write_protocol, tmp_path):
-    text = """
-    name: tiny-acrobot
-    env: {id: SparseAcrobot-v0, kwargs: {max_episode_steps: 30}}
-    agents:
-      dqn: {algorithm: dqn, config: {hidden_sizes: [8], learning_starts: 10}}
-    seeds: 1
-    budget: {iterations: 1, episodes_per_iteration: 2}
-    """
+    text = one_small_dqn(
+        name="tiny-acrobot",
+        env={"id": "SparseAcrobot-v0", "kwargs": {"max_episode_steps": 30}},
+        budget={"iterations": 1, "episodes_per_iteration": 2},
+    )
     run(write_protocol(text), tmp_path)
     with open(tmp_path / "tiny-acrobot" / "runs" / "dqn" / "seed-0.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -156,15 +162,12 @@ def test_sparse_task_metric_is_the_papers(write_protocol, tmp_path):
 
 
 def test_trajectories_are_recorded_at_the_chosen_iterations(write_protocol, tmp_path):
-    text = """
-    name: tiny-mountaincar
-    env: {id: SparseMountainCar-v0, kwargs: {max_episode_steps: 15}}
-    agents:
-      dqn: {algorithm: dqn, config: {hidden_sizes: [8], learning_starts: 10}}
-    seeds: 1
-    budget: {iterations: 3, episodes_per_iteration: 2}
-    metrics: {trajectories: {iterations: [0, 2]}}
-    """
+    text = one_small_dqn(
+        name="tiny-mountaincar",
+        env={"id": "SparseMountainCar-v0", "kwargs": {"max_episode_steps": 15}},
+        budget={"iterations": 3, "episodes_per_iteration": 2},
+        metrics={"trajectories": {"iterations": [0, 2]}},
+    )
     run(write_protocol(text), tmp_path)
     path = tmp_path / "tiny-mountaincar" / "runs" / "dqn" / "seed-0.trajectories.csv"
     rows = np.loadtxt(path, delimiter=",", skiprows=1)
@@ -174,6 +177,7 @@ def test_trajectories_are_recorded_at_the_chosen_iterations(write_protocol, tmp_
 
 
 @pytest.mark.slow
+@pytest.mark.pool
 def test_the_ray_executor_writes_the_same_bytes_as_the_local_one(tiny, tmp_path):
     run(tiny, tmp_path / "local", jobs=1)
     statuses = run_protocol(spec.load(str(tiny)), tmp_path / "ray", executor="ray", progress=False)
@@ -198,6 +202,7 @@ def all_files(out):
 
 
 @pytest.mark.slow
+@pytest.mark.pool
 def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
     import os
     import subprocess
@@ -247,15 +252,16 @@ def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
         subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
 
 
-LONG = """
-name: long-chain
-env: {id: ChainMDP-v0, kwargs: {n: 30}}
-agents:
-  ge: {algorithm: ge, config: {hidden_sizes: [32], learning_starts: 50}}
-seeds: 2
-budget: {iterations: 20, episodes_per_iteration: 10, eval_episodes: 1}
-metrics: {window: 10, state_visits: true}
-"""
+LONG = tiny_protocol(
+    name="long-chain",
+    description=None,
+    env=chain(30),
+    agents={"ge": agent_entry("ge", hidden_sizes=[32], learning_starts=50)},
+    seeds=2,
+    budget={"iterations": 20, "episodes_per_iteration": 10, "eval_episodes": 1},
+    metrics={"window": 10, "state_visits": True},
+    scales=None,
+)
 
 
 @pytest.mark.slow
@@ -272,7 +278,7 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     run(path, tmp_path / "whole")
     out = tmp_path / "killed"
     command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path), "--out", str(out)]
-    command += ["--jobs", "1", "--checkpoint-every", "1", "--no-progress"]
+    command += [*ONE_PROCESS, "--checkpoint-every", "1", "--no-progress"]
     process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
     (job,) = plan(spec.load(str(path)), out, RunOptions(checkpoint_every=1))
     seen, deadline = set(), time.monotonic() + 120
@@ -286,10 +292,8 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     process.wait()
     assert len(seen) >= 2, "the run ended before its second checkpoint"
     assert not (out / "long-chain" / "runs" / "ge" / "seed-0.csv").exists()
-    assert (
-        main(["run", str(path), "--out", str(out), "--checkpoint-every", "1", "--no-progress"])
-        == 0
-    )
+    resume = ["run", str(path), "--out", str(out), *ONE_PROCESS, "--checkpoint-every", "1"]
+    assert main([*resume, "--no-progress"]) == 0
     assert csv_bytes(out) == csv_bytes(tmp_path / "whole")
     summary = json.loads((out / "long-chain" / "runs" / "ge" / "seed-0.json").read_text())
     whole = json.loads(
@@ -301,36 +305,38 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     assert left == [], left  # no temporary file, no checkpoint of the finished runs
 
 
-GRID = """
-name: grid-chain
-env: {id: ChainMDP-v0, kwargs: {n: 5}}
-agents:
-  ge: {algorithm: ge, config: {hidden_sizes: [16], learning_starts: 20}}
-  dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}
-seeds: 2
-budget: {iterations: 2, episodes_per_iteration: 3, eval_episodes: 1}
-metrics: {window: 3}
-grid:
-  ge:
-    learning_rate: [1.0e-3, 3.0e-4]
-    sigma: [0.1, 0.01]
-    rho: [-4.0, -2.0]
-    entropy_scale: [null, 1.0e-3]
-  dqn: {epsilon: [0.1, 0.5], learning_rate: [1.0e-3, 3.0e-4]}
-"""
+GE_GRID = {
+    "learning_rate": [1.0e-3, 3.0e-4],
+    "sigma": [0.1, 0.01],
+    "rho": [-4.0, -2.0],
+    "entropy_scale": [None, 1.0e-3],
+}
+DQN_GRID = {"epsilon": [0.1, 0.5], "learning_rate": [1.0e-3, 3.0e-4]}
+
+
+def grid_protocol(ge_grid=GE_GRID):
+    """TINY on 2 seeds, without visits, with GE (``ge_grid``) and DQN gridded."""
+    return tiny_protocol(
+        name="grid-chain",
+        description=None,
+        seeds=2,
+        metrics={"window": 3},
+        scales=None,
+        grid={"ge": ge_grid, "dqn": DQN_GRID},
+    )
 
 
 def test_grid_points_sharing_lockstep_batches_write_the_bytes_of_each_run_alone(
     write_protocol, tmp_path, monkeypatch
 ):
-    import eval_protocols.runner as runner
+    import eval_protocols.jobs as jobs
 
-    protocol = spec.load(str(write_protocol(GRID)))
+    protocol = spec.load(str(write_protocol(grid_protocol())))
     shared = plan(protocol, tmp_path / "shared")
     assert [len(job.members) for job in shared] == [8, 8, 8, 8, 8]  # 32 ge + 8 dqn runs
     assert len({run.label for job in shared[:4] for run, _ in job.members}) == 16
     assert set(run_protocol(protocol, tmp_path / "shared", progress=False).values()) == {"done"}
-    monkeypatch.setattr(runner, "MAX_LOCKSTEP", 1)  # every run in a batch of its own
+    monkeypatch.setattr(jobs, "MAX_LOCKSTEP", 1)  # every run in a batch of its own
     assert len(plan(protocol, tmp_path / "alone")) == 40
     run_protocol(protocol, tmp_path / "alone", progress=False)
     assert csv_bytes(tmp_path / "shared") == csv_bytes(tmp_path / "alone")
@@ -341,7 +347,7 @@ def test_grid_points_sharing_lockstep_batches_write_the_bytes_of_each_run_alone(
 def test_a_grid_over_a_shape_field_trains_each_point_in_batches_of_its_own(
     write_protocol, tmp_path
 ):
-    text = GRID.replace("entropy_scale: [null, 1.0e-3]", "batch_size: [16, 32]")
-    jobs = plan(spec.load(str(write_protocol(text))), tmp_path)
+    shapes = {k: v for k, v in GE_GRID.items() if k != "entropy_scale"} | {"batch_size": [16, 32]}
+    jobs = plan(spec.load(str(write_protocol(grid_protocol(shapes)))), tmp_path)
     ge = [job for job in jobs if job.algorithm == "ge"]
     assert len(ge) == 16 and all(len({r.label for r, _ in j.members}) == 1 for j in ge)

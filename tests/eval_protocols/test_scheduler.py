@@ -4,35 +4,41 @@ from pathlib import Path
 
 import pytest
 
-import eval_protocols.runner as runner
+import eval_protocols.executors as executors
 from eval_protocols import spec
 from eval_protocols.cli import main
 from eval_protocols.horizons import horizon
 from eval_protocols.runner import Job, expected_cost, plan, run_protocols, schedule
 from eval_protocols.spec import Run
-from tests.eval_protocols.test_runner import csv_bytes
+from tests.eval_protocols.protocol_helpers import (
+    ONE_PROCESS,
+    agent_entry,
+    chain,
+    csv_bytes,
+    tiny_fields,
+    tiny_protocol,
+)
 
-OTHER = """
-name: tiny-chain-b
-env: {id: ChainMDP-v0, kwargs: {n: 8}}
-agents:
-  noisynet: {algorithm: noisynet, config: {hidden_sizes: [16], learning_starts: 20}}
-  bdqn: {algorithm: bdqn, config: {hidden_sizes: [16], learning_starts: 20}}
-seeds: 2
-budget: {iterations: 2, episodes_per_iteration: 2}
-metrics: {window: 2}
-scales:
-  quick: {seeds: 1}
-"""
-
-NO_QUICK = """
-name: tiny-no-quick
-env: {id: ChainMDP-v0, kwargs: {n: 5}}
-agents:
-  dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}
-seeds: 1
-budget: {iterations: 1, episodes_per_iteration: 2}
-"""
+SMALL = tiny_fields()["agents"]["dqn"]["config"]  # TINY's small network
+OTHER = tiny_protocol(
+    name="tiny-chain-b",
+    description=None,
+    env=chain(8),
+    agents={"noisynet": agent_entry("noisynet", **SMALL), "bdqn": agent_entry("bdqn", **SMALL)},
+    seeds=2,
+    budget={"iterations": 2, "episodes_per_iteration": 2},
+    metrics={"window": 2},
+    scales={"quick": {"seeds": 1}},
+)
+NO_QUICK = tiny_protocol(
+    name="tiny-no-quick",
+    description=None,
+    agents={"dqn": agent_entry("dqn", **SMALL)},
+    seeds=1,
+    budget={"iterations": 1, "episodes_per_iteration": 2},
+    metrics=None,
+    scales=None,
+)
 
 
 def make_job(env=None, iterations=2, algorithm="dqn", seeds=(0, 1, 2), name="p"):
@@ -122,7 +128,7 @@ def test_run_protocols_executes_the_jobs_of_all_protocols_longest_first(
         order.append(job)
         return {key: "done" for key in job.keys}
 
-    monkeypatch.setattr(runner, "execute", fake_execute)
+    monkeypatch.setattr(executors, "execute", fake_execute)
     results = run_protocols(protocols, tmp_path, jobs=1, progress=False)
     every_job = [j for p in protocols for j in plan(p, tmp_path)]
     assert order == schedule(every_job) and len(order) == 4
@@ -131,14 +137,14 @@ def test_run_protocols_executes_the_jobs_of_all_protocols_longest_first(
     assert set(results["tiny-chain"]) == {f"{a}/seed-{s}" for a in ("ge", "dqn") for s in range(3)}
 
 
-@pytest.mark.parametrize("jobs", ["1", "2"])
+@pytest.mark.parametrize("jobs", ["1", pytest.param("2", marks=pytest.mark.pool)])
 def test_several_protocols_in_one_run_write_the_same_bytes_as_one_by_one(
     write_protocol, tmp_path, capsys, jobs
 ):
     paths = [str(write_protocol()), str(write_protocol(OTHER, "b.yaml"))]
     options = ["--scale", "quick", "--no-progress"]
     for path in paths:
-        assert main(["run", path, "--out", str(tmp_path / "alone"), "--jobs", "1", *options]) == 0
+        assert main(["run", path, "--out", str(tmp_path / "alone"), *ONE_PROCESS, *options]) == 0
     capsys.readouterr()
     assert main(["run", *paths, "--out", str(tmp_path / "pool"), "--jobs", jobs, *options]) == 0
     lines = capsys.readouterr().out.splitlines()

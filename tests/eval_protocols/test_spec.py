@@ -7,7 +7,7 @@ import yaml
 from eval_protocols import spec
 from eval_protocols.cli import main
 from eval_protocols.seeds import run_seeds
-from tests.eval_protocols.conftest import TINY
+from tests.eval_protocols.protocol_helpers import TINY, tiny_protocol
 
 
 @pytest.mark.parametrize("name", spec.builtin_names())
@@ -49,7 +49,7 @@ def test_the_paper_figures_are_all_shipped():
 
 
 def test_scale_and_grid_are_resolved(write_protocol):
-    text = TINY + "grid:\n  ge: {rho: [-1.0, -4.0], sigma: [0.1]}\n"
+    text = tiny_protocol(grid={"ge": {"rho": [-1.0, -4.0], "sigma": [0.1]}})
     protocol = spec.load(str(write_protocol(text)), scale="quick")
     assert protocol.seeds == (0, 1)
     labels = [run.label for run in protocol.runs()]

@@ -7,23 +7,23 @@ import pandas as pd
 
 from eval_protocols import spec
 from eval_protocols.cli import main
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS, tiny_protocol
 
-TUNED = """
-name: tuned-chain
-description: a tuned chain protocol for tests
-env: {id: ChainMDP-v0, kwargs: {n: 5}}
-agents:
-  ge: {algorithm: ge, config: {hidden_sizes: [16], learning_starts: 20}}
-  dqn: {algorithm: dqn, config: {hidden_sizes: [16], learning_starts: 20}}
-seeds: 2
-budget: {iterations: 2, episodes_per_iteration: 3}
-metrics: {window: 3}
-tune:
-  seeds: [10, 11]
-  grid:
-    ge: {rho: [-7.0, -1.0], sigma: [0.1, 0.01]}
-    dqn: {epsilon: [0.05, 0.5]}
-"""
+TUNED = tiny_protocol(
+    name="tuned-chain",
+    description="a tuned chain protocol for tests",
+    seeds=2,
+    budget={"iterations": 2, "episodes_per_iteration": 3},
+    metrics={"window": 3},
+    scales=None,
+    tune={
+        "seeds": [10, 11],
+        "grid": {
+            "ge": {"rho": [-7.0, -1.0], "sigma": [0.1, 0.01]},
+            "dqn": {"epsilon": [0.05, 0.5]},
+        },
+    },
+)
 
 
 def hand_choice(folder, label, points, window=3):
@@ -45,7 +45,8 @@ def hand_choice(folder, label, points, window=3):
 def test_tuning_chooses_the_hand_computed_point_and_evaluates_only_it(write_protocol, tmp_path):
     path = write_protocol(TUNED)
     out = tmp_path / "out"
-    assert main(["run", str(path), "--out", str(out), "--jobs", "2", "--no-progress"]) == 0
+    argv = ["run", str(path), "--out", str(out), *ONE_PROCESS, "--no-progress"]
+    assert main(argv) == 0
     folder = out / "tuned-chain"
     protocol = spec.load(str(path))
     points = {
@@ -66,5 +67,5 @@ def test_tuning_chooses_the_hand_computed_point_and_evaluates_only_it(write_prot
     assert len(scores) == 12 and set(scores["seed"]) == {10, 11}
 
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("seed-*")}
-    assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0  # both phases skip
+    assert main(argv) == 0  # both phases skip
     assert {p: p.stat().st_mtime_ns for p in folder.rglob("seed-*")} == before

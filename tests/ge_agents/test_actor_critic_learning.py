@@ -1,15 +1,9 @@
 """DDPG learns InvertedPendulum; DDPG with a GE critic makes progress on its sparse version."""
 
-import multiprocessing
-
-import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
-import ge_envs
-from ge_agents import make_agent
-from ge_agents.training import train_lockstep
+from tests.ge_agents.helpers import train_seeds
 
 SEEDS = [0, 1]
 BALANCED, MAX_STEPS = 500, 50_000  # ddpg: a 10-episode mean return of 500 within 50k steps
@@ -28,33 +22,26 @@ def lengths_and_returns(algorithm: str, env_id: str) -> dict[int, list[tuple[int
     ``ddpg`` trains until both seeds balanced (a 10-episode mean of ``BALANCED``) or
     ``MAX_STEPS``; ``ddpg-ge`` for ``SPARSE_STEPS``.
     """
-    torch.set_num_threads(1)
-    torch.set_flush_denormal(True)
-    gym.register_envs(ge_envs)
-    envs = [gym.make(env_id) for _ in SEEDS]
-    agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, seed=SEEDS)
-    episodes = {seed: [] for seed in SEEDS}
 
-    def record(episode):
-        episodes[episode.seed].append((episode.length, episode.episode_return))
+    def balanced(runs) -> bool:
+        return all(
+            best_mean([e.episode_return for e in r.train]) >= BALANCED for r in runs.values()
+        )
 
-    def balanced() -> bool:
-        return all(best_mean([r for _, r in e]) >= BALANCED for e in episodes.values())
-
-    def stop() -> bool:
+    def stop(agent, runs) -> bool:
         if algorithm == "ddpg":
-            return agent.env_steps >= MAX_STEPS or balanced()
+            return agent.env_steps >= MAX_STEPS or balanced(runs)
         return agent.env_steps >= SPARSE_STEPS
 
-    train_lockstep(agent, envs, SEEDS, 10**6, record, progress=False, stop=stop)
-    return episodes
+    runs = train_seeds(algorithm, env_id, SEEDS, 10**6, stop=stop, flush_denormals=True)
+    return {seed: [(e.length, e.episode_return) for e in r.train] for seed, r in runs.items()}
 
 
 @pytest.fixture(scope="module")
 def runs():
+    """(algorithm, env ID) -> each seed's episodes; one training after the other."""
     jobs = [("ddpg", "InvertedPendulum-v5"), ("ddpg-ge", "SparseInvertedPendulum-v0")]
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
-        return dict(zip(jobs, pool.starmap(lengths_and_returns, jobs), strict=True))
+    return {job: lengths_and_returns(*job) for job in jobs}
 
 
 @pytest.mark.slow

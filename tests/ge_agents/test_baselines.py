@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from ge_agents.posteriors import GroupedLinear, IndependentLinear, Noise
-from tests.ge_agents.helpers import chain_agent, task_agent
-from tests.ge_agents.test_gradients import small_float64_agent
+from tests.ge_agents.helpers import chain_agent, small_float64_agent, task_agent
 
 LR = 1e-3
 

@@ -8,7 +8,7 @@ import torch
 import ge_envs  # noqa: F401
 from ge_agents import make_agent
 from ge_agents.returns import CategoricalReturn, project
-from tests.ge_agents.test_learning import episodes_to_optimal_greedy, unlucky_seeds
+from tests.ge_agents.helpers import episodes_to_optimal_greedy, unlucky_seeds
 
 ATOMS = torch.tensor([0.0, 1.0, 2.0, 3.0, 4.0])
 

@@ -1,13 +1,10 @@
 """The training step's hand-derived gradients equal autograd's, on the same draws (float64)."""
 
-import gymnasium as gym
-import numpy as np
 import pytest
 import torch
 from torch.nn import functional as F
 
 import ge_envs  # noqa: F401
-from ge_agents import make_agent
 from ge_agents.posteriors import (
     DiracLinear,
     FactorizedLinear,
@@ -17,8 +14,9 @@ from ge_agents.posteriors import (
     Noise,
     softplus,
 )
+from tests.ge_agents.helpers import SMALL_BATCH, SMALL_CONFIGS, SMALL_SEEDS, small_float64_agent
 
-SEEDS, BATCH, IN, OUT = 2, 5, 4, 3
+IN, OUT = 4, 3
 
 
 class HandDerivedLayer(torch.autograd.Function):
@@ -54,15 +52,17 @@ def layer_dicts(layer, entries):
 def layer_inputs(layer_class):
     """A layer, its normals and float64 inputs x, locations and (positive) scales."""
     generator = torch.Generator().manual_seed(0)
-    layer = layer_class(IN, OUT, SEEDS).double()
-    noise_shape = layer.noise_shape(BATCH)
-    eps = torch.randn(SEEDS, *noise_shape, generator=generator, dtype=torch.float64)
-    x = torch.randn(SEEDS, BATCH, layer.in_features, generator=generator, dtype=torch.float64)
+    layer = layer_class(IN, OUT, SMALL_SEEDS).double()
+    noise_shape = layer.noise_shape(SMALL_BATCH)
+    eps = torch.randn(SMALL_SEEDS, *noise_shape, generator=generator, dtype=torch.float64)
+    x = torch.randn(
+        SMALL_SEEDS, SMALL_BATCH, layer.in_features, generator=generator, dtype=torch.float64
+    )
     entries = [
-        torch.randn(SEEDS, *shape, generator=generator, dtype=torch.float64)
+        torch.randn(SMALL_SEEDS, *shape, generator=generator, dtype=torch.float64)
         for shape in layer.loc_shapes().values()
     ] + [
-        0.1 + torch.rand(SEEDS, *shape, generator=generator, dtype=torch.float64)
+        0.1 + torch.rand(SMALL_SEEDS, *shape, generator=generator, dtype=torch.float64)
         for shape in layer.scale_shapes().values()
     ]
     return layer, eps, [t.requires_grad_() for t in (x, *entries)]
@@ -89,7 +89,7 @@ def test_a_layers_hand_derived_backward_passes_gradcheck(layer_class):
 @pytest.mark.parametrize("layer_class", LAYERS, ids=lambda c: c.__name__)
 def test_a_layers_hand_derived_backward_equals_autograd_through_its_forward(layer_class):
     layer, eps, (x, *entries) = layer_inputs(layer_class)
-    dout = torch.randn(SEEDS, BATCH, layer.out_features, dtype=torch.float64)
+    dout = torch.randn(SMALL_SEEDS, SMALL_BATCH, layer.out_features, dtype=torch.float64)
     hand = torch.autograd.grad(
         (HandDerivedLayer.apply(layer, eps, x, *entries) * dout).sum(), [x, *entries]
     )
@@ -99,63 +99,6 @@ def test_a_layers_hand_derived_backward_equals_autograd_through_its_forward(laye
     )
     for a, b in zip(hand, reference, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
-
-
-CONFIGS = {
-    "dqn": ("dqn", {}),
-    "bdqn": ("bdqn", {}),
-    "bdqn-linear-heads": ("bdqn", {"head_hidden_layer": False}),
-    "noisynet-independent": ("noisynet", {"noise": "independent"}),
-    "noisynet-factorized": ("noisynet", {"noise": "factorized"}),
-    "noisynet-ge": ("noisynet", {"noise": "ge"}),
-    "ge-flat-prior": ("ge", {"prior_scale": None}),
-    "ge-gaussian-prior": ("ge", {"prior_scale": 1.0}),
-    "ge-no-target-noise": ("ge", {"prior_scale": None, "target_noise": False}),
-    "ge-mean-target-action": ("ge", {"target_action": "mean"}),
-    "c51": ("c51", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
-    "ge-categorical": ("ge-categorical", {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0}),
-    "ge-categorical-mean-target-action": (
-        "ge-categorical",
-        {"num_atoms": 7, "v_min": -1.0, "v_max": 2.0, "target_action": "mean"},
-    ),
-}
-
-
-def small_float64_agent(name, float64=True):
-    """A 2-seed agent of a small network in float64, a minibatch and one step's normals."""
-    algorithm, config = CONFIGS[name]
-    env = gym.make("ChainMDP-v0", n=4)
-    config = {
-        "hidden_sizes": (5, 3),
-        "batch_size": BATCH,
-        "learning_starts": 1,
-        "entropy_scale": 0.5,  # large, so that the KL term's gradient counts in the check
-        "rho": -1.0,
-        **config,
-    }
-    agent = make_agent(
-        algorithm, env.observation_space, env.action_space, config, seed=list(range(SEEDS))
-    )
-    if float64:
-        agent.online.double()
-        agent.target.double()
-    rng = np.random.default_rng(0)
-    for _ in range(30):
-        obs = rng.random((SEEDS, 4))
-        agent.observe(
-            obs,
-            rng.integers(0, 2, SEEDS),
-            rng.random(SEEDS),
-            rng.random((SEEDS, 4)),
-            rng.random(SEEDS) < 0.2,
-            np.zeros(SEEDS, bool),
-        )
-    sample = agent.buffer.sample(BATCH, agent.rngs)
-    batch = {
-        k: torch.from_numpy(v).double() if v.dtype == np.float32 else torch.from_numpy(v)
-        for k, v in sample.items()
-    }
-    return agent, batch, agent._step_noise(BATCH)
 
 
 class HandDerivedLoss(torch.autograd.Function):
@@ -175,7 +118,7 @@ class HandDerivedLoss(torch.autograd.Function):
         return grad_loss[:, None] * gradient, None, None, None
 
 
-@pytest.mark.parametrize("name", list(CONFIGS))
+@pytest.mark.parametrize("name", list(SMALL_CONFIGS))
 def test_the_hand_derived_loss_and_gradient_equal_autograd_of_the_reference_loss(name):
     agent, batch, noise = small_float64_agent(name)
     reference = agent.loss(batch, noise)
@@ -186,7 +129,7 @@ def test_the_hand_derived_loss_and_gradient_equal_autograd_of_the_reference_loss
     assert gradient.abs().sum() > 0
 
 
-@pytest.mark.parametrize("name", list(CONFIGS))
+@pytest.mark.parametrize("name", list(SMALL_CONFIGS))
 def test_the_hand_derived_gradient_of_the_whole_loss_passes_gradcheck(name):
     agent, batch, noise = small_float64_agent(name)
     phi = agent.online.phi.detach().clone().requires_grad_()

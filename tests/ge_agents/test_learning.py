@@ -7,56 +7,12 @@ import pytest
 
 import ge_envs  # noqa: F401
 from ge_agents import make_agent
-from ge_agents.training import train_lockstep
-from tests.ge_agents.helpers import greedy_return
-
-OPTIMAL = 11.0
-EVAL_EVERY = 10  # episodes between greedy checks
-
-
-def episodes_to_optimal_greedy(algorithm, n, seeds, episodes, **config):
-    """Train seeds in lockstep; return, per seed, the first training episode after which the
-    greedy policy (explore=False) scored the optimal return 11, or None."""
-    envs = [gym.make("ChainMDP-v0", n=n) for _ in seeds]
-    eval_envs = [gym.make("ChainMDP-v0", n=n) for _ in seeds]
-    agent = make_agent(
-        algorithm, envs[0].observation_space, envs[0].action_space, config, seed=seeds
-    )
-    solved_at = {seed: None for seed in seeds}
-
-    def record(episode):
-        if episode.phase == "eval" and episode.episode_return >= OPTIMAL - 1e-9:
-            if solved_at[episode.seed] is None:
-                solved_at[episode.seed] = episode.episode + 1
-
-    train_lockstep(
-        agent,
-        envs,
-        seeds,
-        episodes,
-        record,
-        eval_envs=eval_envs,
-        eval_episodes=1,
-        episodes_per_iteration=EVAL_EVERY,
-        progress=False,
-        stop=lambda: all(v is not None for v in solved_at.values()),
-    )
-    return solved_at
-
-
-def initial_greedy_reaches_goal(algorithm, n, seed):
-    env = gym.make("ChainMDP-v0", n=n)
-    agent = make_agent(algorithm, env.observation_space, env.action_space, seed=seed)
-    return greedy_return(agent, env) > 1.0
-
-
-def unlucky_seeds(algorithm, n, count):
-    """The first seeds whose untrained greedy policy does not already reach sN.
-
-    With the thermometer encoding a fresh network often prefers "right" everywhere; such lucky
-    seeds would solve the chain in episode 1 whatever the algorithm.
-    """
-    return [s for s in range(100) if not initial_greedy_reaches_goal(algorithm, n, s)][:count]
+from tests.ge_agents.helpers import (
+    episodes_to_optimal_greedy,
+    initial_greedy_reaches_goal,
+    train_seeds,
+    unlucky_seeds,
+)
 
 
 @pytest.mark.slow
@@ -88,25 +44,16 @@ def test_lucky_seeds_exist_which_is_why_the_learning_tests_skip_them():
 
 @pytest.mark.slow
 def test_dqn_reaches_windowed_return_150_on_cartpole_within_50000_steps():
-    env = gym.make("CartPole-v1")
-    agent = make_agent("dqn", env.observation_space, env.action_space, seed=[0])
-    returns, best = [], [0.0]
+    def window_means(returns):  # the mean of each 20 consecutive episodes' returns
+        return [float(np.mean(returns[i - 20 : i])) for i in range(20, len(returns) + 1)]
 
-    def record(episode):
-        returns.append(episode.episode_return)
-        if len(returns) >= 20:
-            best[0] = max(best[0], float(np.mean(returns[-20:])))
+    def stop(agent, runs):  # one seed ends at most one episode a step: the last window decides
+        last = [e.episode_return for e in runs[0].train[-20:]]
+        return (len(last) == 20 and np.mean(last) >= 150) or agent.env_steps >= 50_000
 
-    train_lockstep(
-        agent,
-        [env],
-        [0],
-        10_000,
-        record,
-        progress=False,
-        stop=lambda: best[0] >= 150 or agent.env_steps >= 50_000,
-    )
-    assert best[0] >= 150, (best[0], agent.env_steps)
+    (run,) = train_seeds("dqn", "CartPole-v1", [0], 10_000, stop=stop).values()
+    best = max([0.0, *window_means([e.episode_return for e in run.train])])
+    assert best >= 150, (best, sum(e.length for e in run.train))
 
 
 @pytest.mark.slow

@@ -1,40 +1,25 @@
 """GE against DQN at their defaults on Sparse MountainCar and Sparse Acrobot (2 seeds, 200
 episodes)."""
 
-import multiprocessing
-
-import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 import ge_envs
-from ge_agents import make_agent
-from ge_agents.training import train_lockstep
+from tests.ge_agents.helpers import train_seeds
 
 SEEDS, EPISODES, WINDOW = [0, 1], 200, 20
 
 
 def train(algorithm: str, env_id: str) -> list[list[float]]:
     """Each seed's paper metric per training episode, at the algorithm's defaults."""
-    torch.set_num_threads(1)
-    torch.set_flush_denormal(True)
-    gym.register_envs(ge_envs)
-    envs = [gym.make(env_id) for _ in SEEDS]
-    agent = make_agent(algorithm, envs[0].observation_space, envs[0].action_space, seed=SEEDS)
-    metrics = {seed: [] for seed in SEEDS}
-
-    def record(episode):
-        metric = ge_envs.paper_metric(
-            env_id, episode.episode_return, episode.length, episode.terminated
-        )
-        metrics[episode.seed].append(metric)
-
-    train_lockstep(agent, envs, SEEDS, EPISODES, record, progress=False)
-    return [metrics[seed] for seed in SEEDS]
+    runs = train_seeds(algorithm, env_id, SEEDS, EPISODES, flush_denormals=True)
+    return [
+        [ge_envs.paper_metric(env_id, e.episode_return, e.length, e.terminated) for e in run.train]
+        for run in runs.values()
+    ]
 
 
-JOBS = {  # the two longest first, so that the pool of two ends soonest
+JOBS = {
     "ge acrobot": ("ge", "SparseAcrobot-v0"),
     "dqn acrobot": ("dqn", "SparseAcrobot-v0"),
     "ge mountaincar": ("ge", "SparseMountainCar-v0"),
@@ -44,10 +29,8 @@ JOBS = {  # the two longest first, so that the pool of two ends soonest
 
 @pytest.fixture(scope="module")
 def runs():
-    """Job name -> per-seed metrics; the trainings run two at a time."""
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
-        results = pool.starmap(train, JOBS.values(), chunksize=1)
-    return dict(zip(JOBS, results, strict=True))
+    """Job name -> per-seed metrics; each job's seeds train in lockstep, one job after another."""
+    return {name: train(*job) for name, job in JOBS.items()}
 
 
 def final(metrics) -> list[float]:

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from ge_agents import LearnerConfig, make_agent
+from tests.ge_agents.helpers import pinned_torch
 
 OBS_SPACE = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
 ACTION_SPACE = gym.spaces.Discrete(2)
@@ -31,24 +32,24 @@ def mean_width(agent):
 
 
 def width_after_20000_updates(config) -> float:
-    """The mean sigma_theta of a zero-target agent after 20,000 updates."""
-    torch.set_num_threads(1)
-    agent = zero_target_agent(config)
-    for _ in range(20_000):
-        agent.update()
-    return mean_width(agent)
+    """The mean sigma_theta of a zero-target agent after 20,000 updates (one torch thread,
+    denormals kept, as in the fresh processes that measured the numbers below)."""
+    with pinned_torch(flush_denormals=False):
+        agent = zero_target_agent(config)
+        for _ in range(20_000):
+            agent.update()
+        return mean_width(agent)
 
 
 @pytest.mark.slow
 def test_the_default_keeps_mean_sigma_theta_below_0_1_over_20000_updates_where_the_flat_prior_exceeds_1():
     # Measured when this was written: the default 0.034, the flat prior 3.4 (its second hidden
     # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step);
-    # one prior of c = 3 for every layer (hidden_prior_scale=None): 0.285.
-    import multiprocessing
-
-    with multiprocessing.get_context("spawn").Pool(2) as pool:  # the two trainings side by side
-        default, paper = pool.map(width_after_20000_updates, [None, PAPER])
-    widths = {"default": default, "paper": paper}
+    # one prior of c = 3 for every layer (hidden_prior_scale=None): 0.285. The two configs
+    # differ in a shape field (prior_scale), so they train one after the other, not in lockstep.
+    widths = {
+        name: width_after_20000_updates(c) for name, c in (("default", None), ("paper", PAPER))
+    }
     assert widths["default"] < 0.1, widths  # the mean of the default's prior stds is 0.041
     assert widths["paper"] > 1.0, widths
 
