@@ -36,11 +36,11 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 import torch
-from torch.autograd.graph import increment_version
 
 from ge_agents.config import LearnerConfig
-from ge_agents.learner import Learner, StepNoise, _select_seeds, optimizer_step
+from ge_agents.learner import Learner, StepNoise
 from ge_agents.networks import QNetwork
+from ge_agents.optimizers import make_optimizer, network_step
 from ge_agents.posteriors import DiracLinear, Noise
 
 if TYPE_CHECKING:
@@ -73,14 +73,10 @@ class ActorCriticLearner(Learner):
             rho=0.0,
         )
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.actor_optimizer = torch.optim.Adam(
-            [self.actor.phi], lr=config.actor_learning_rate, fused=True
-        )
+        self.actor_optimizer = make_optimizer(self.actor.phi, config.actor_learning_rate)
         low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
-        self.low, self.high = low, high
         self.center = torch.from_numpy((high + low) / 2)
         self.half_range = torch.from_numpy((high - low) / 2)
-        self.noise_std = (config.action_noise * (high - low) / 2).astype(np.float64)
         self._actor_noise = [None] * len(self.actor.layers)  # Dirac layers draw nothing
         gradient = torch.zeros_like(self.actor.phi)
         self._actor_gradient = gradient, self.actor.split(gradient)
@@ -109,15 +105,11 @@ class ActorCriticLearner(Learner):
 
     @torch.no_grad()
     def act(self, obs, explore: bool = True):
-        """pi(s); ``ddpg`` adds its Gaussian noise when exploring, clipped to the bounds.
-
-        The noise of seed s comes from that seed's numpy stream.
-        """
+        """pi(s), which the acting rule explores from when ``explore`` (``ddpg``: adds noise)."""
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(self.num_seeds, 1, -1)
         actions = self.policy(self.actor, self.actor.cached_params(), obs)[:, 0].numpy()
-        if explore and self.algorithm.action_noise:
-            noise = np.stack([rng.normal(0.0, self.noise_std) for rng in self.rngs])
-            actions = np.clip(actions + noise, self.low, self.high).astype(np.float32)
+        if explore:
+            actions = self.acting.explore(actions)
         return actions if self.batched else actions[0]
 
     def q_values(self, obs, explore: bool = True) -> np.ndarray:
@@ -174,8 +166,7 @@ class ActorCriticLearner(Learner):
         """Draw one theta ~ q_phi per seed, then one Adam step of the actor through it."""
         self.online.resample(torch.arange(self.num_seeds), self.generators)
         self.actor.phi.grad = self.actor_gradient(obs)
-        optimizer_step(self.actor_optimizer, self.actor.phi)
-        increment_version(self.actor.phi)
+        network_step(self.actor_optimizer, self.actor)
 
     def update(self) -> dict[str, float]:
         """A critic step, an actor step and soft target updates (once ``learning_starts``).
@@ -203,26 +194,19 @@ class ActorCriticLearner(Learner):
 
     # ---- saving -------------------------------------------------------------------------------
 
-    def state(self, seed_index: int | None = None) -> dict[str, Any]:
-        """The value learner's state (the critic's) plus the actor's."""
-        state = super().state(seed_index)
-        actor = {
+    def _parts(self) -> dict[str, Any]:
+        """The value learner's parts (the critic's) plus the actor's."""
+        return {
+            **super()._parts(),
+            "action_dim": self.action_dim,
             "actor": self.actor.state_dict(),
             "actor_target": self.actor_target.state_dict(),
             "actor_optimizer": self.actor_optimizer.state_dict(),
         }
-        if seed_index is None:
-            actor = copy.deepcopy(actor)
-        else:
-            actor = _select_seeds(actor, seed_index, self.num_seeds)
-        return {**state, "action_dim": self.action_dim, **actor}
 
-    def load(self, path) -> None:
-        """Restore a saved state of the same algorithm and shape (``weights_only=True``)."""
-        super().load(path)
-        state = torch.load(path, weights_only=True)
-        if state.get("action_dim") != self.action_dim:
-            raise ValueError(f"{path} holds action_dim {state.get('action_dim')}")
+    def _restore(self, state: dict[str, Any]) -> None:
+        """Set the critic's parts, then the actor's."""
+        super()._restore(state)
         self.actor.load_state_dict(state["actor"])
         self.actor_target.load_state_dict(state["actor_target"])
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])

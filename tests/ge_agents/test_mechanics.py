@@ -134,13 +134,13 @@ def test_bdqn_head_is_fixed_within_an_episode_and_redrawn_at_its_end():
     obs, _ = env.reset(seed=0)
     heads = []
     for _ in range(30):
-        head = int(agent.heads[0])
+        head = int(agent.acting.heads[0])
         for step in range(5):
             q_all = agent.online(torch.as_tensor(obs).reshape(1, 1, -1), Noise.MEAN, None)[0, 0]
             np.testing.assert_array_equal(agent.q_values(obs), q_all[head].detach().numpy())
             agent.observe(obs, 0, 0.0, obs, False, step == 4)
             if step < 4:
-                assert agent.heads[0] == head
+                assert agent.acting.heads[0] == head
         heads.append(head)
     assert len(set(heads)) > 5  # redrawn from 10 heads
     np.testing.assert_allclose(
