@@ -321,8 +321,13 @@ def _results_folders(path: Path) -> list[Path]:
     return folders
 
 
-def _final_by_agent(frame, window: int) -> dict[str, np.ndarray]:
-    """Each agent's final windowed training metric per run, runs in seed order."""
+def final_by_run(frame, window: int) -> dict[str, np.ndarray]:
+    """Each agent label's final windowed training metric, shape (runs,), runs in seed order.
+
+    A run's final metric is the mean of its last ``window`` training episodes' ``metric``
+    (``final_scores``); this is the one computation behind the report, the plots, the score
+    matrices and tuning's choice. ``frame`` holds results rows (eval rows are left out).
+    """
     train = frame[frame["phase"] == "train"] if "phase" in frame.columns else frame
     return {
         str(agent): np.array(
@@ -343,7 +348,7 @@ def _frame_task(frame, window: int | None, index: int, name: str | None = None) 
         name = str(names[0]) if len(names) == 1 else f"task {index}"
     env_ids = frame["env_id"].unique() if "env_id" in frame.columns else []
     env_id = str(env_ids[0]) if len(env_ids) == 1 else None
-    return _Task(name, env_id, {}, _final_by_agent(frame, window))
+    return _Task(name, env_id, {}, final_by_run(frame, window))
 
 
 def _folder_task(folder: Path, window: int | None, index: int) -> _Task:
@@ -357,7 +362,7 @@ def _folder_task(folder: Path, window: int | None, index: int) -> _Task:
     from eval_protocols import spec
 
     protocol = spec.load(str(folder / "protocol.yaml"))
-    scores = _final_by_agent(frame, protocol.metrics.window if window is None else window)
+    scores = final_by_run(frame, protocol.metrics.window if window is None else window)
     return _Task(protocol.name, protocol.env_id, dict(protocol.env_kwargs), scores)
 
 

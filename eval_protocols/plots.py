@@ -27,7 +27,7 @@ import seaborn as sns  # noqa: E402
 
 from eval_protocols.metrics import (  # noqa: E402
     aggregate_scores,
-    final_scores,
+    final_by_run,
     mean_with_ci,
     normalization_bounds,
     performance_profiles,
@@ -306,16 +306,6 @@ def trajectories(frame: pd.DataFrame, iteration: int, ax=None, colours=None):
     ax.set_ylabel("velocity")
     ax.set_title(f"iteration {iteration}")
     return ax
-
-
-def final_by_run(frame: pd.DataFrame, window: int) -> dict[str, np.ndarray]:
-    """Each run label's final windowed training metric, one value per seed (Figure 5's points)."""
-    train = frame[frame["phase"] == "train"]
-    finals = {}
-    for label, rows in train.groupby("agent", sort=True):
-        per_seed = [r.sort_values("episode")["metric"].to_numpy() for _, r in rows.groupby("seed")]
-        finals[label] = final_scores(np.stack(per_seed), window)
-    return finals
 
 
 def sensitivity(

@@ -16,7 +16,7 @@ from eval_protocols.metrics import (
     SOLVE_THRESHOLDS,
     aggregate_scores,
     episodes_to_solve,
-    final_scores,
+    final_by_run,
     mean_with_ci,
     probability_of_improvement,
     score_matrices,
@@ -52,9 +52,10 @@ def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
         "| episodes to solve, median (solved/runs) | final greedy eval metric, mean [95% CI] |",
         "|---|---|---|---|---|---|",
     ]
+    finals = final_by_run(train, window)
     for agent, rows in train.groupby("agent", sort=True):
         runs = [run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")]
-        mean, low, high = mean_with_ci(final_scores(np.stack(runs), window)[:, None])
+        mean, low, high = mean_with_ci(finals[agent][:, None])
         iqm = aggregates[agent]["iqm"]
         if threshold is None:
             solve = "n/a"

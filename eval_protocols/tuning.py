@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from eval_protocols.metrics import final_scores
+from eval_protocols.metrics import final_by_run
 from eval_protocols.results import run_dir, write_csv_atomic, write_text_atomic
 from eval_protocols.spec import Protocol
 
@@ -28,10 +28,9 @@ RULES = {"highest-final-mean": np.mean, "highest-final-median": np.median}
 
 
 def final_metric(path: Path, window: int) -> float:
-    """A run's final windowed training metric (``metrics.final_scores``, as the report's)."""
-    rows = pd.read_csv(path)
-    train = rows[rows["phase"] == "train"].sort_values("episode")
-    return float(final_scores(train["metric"].to_numpy()[None], window)[0])
+    """The final windowed training metric of the run whose CSV is ``path`` (``final_by_run``)."""
+    (finals,) = final_by_run(pd.read_csv(path), window).values()
+    return float(finals[0])
 
 
 def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:

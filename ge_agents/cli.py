@@ -31,11 +31,10 @@ import ge_envs
 from ge_agents.algorithms import ALGORITHMS, action_mismatch, make_agent, resolve_config
 from ge_agents.config import LearnerConfig
 from ge_agents.run_log import (
+    IterationLog,
     ScalarWriter,
     check_tensorboard,
     package_versions,
-    steps_per_second,
-    write_training_log,
 )
 from ge_agents.training import (
     Episode,
@@ -150,48 +149,15 @@ def summary_line(seed: int, rows: list[dict[str, Any]], greedy_return: float) ->
     )
 
 
-class TrainingLog:
-    """``ge-train``'s training log: a row per seed every ``LOG_EVERY`` episodes and at the end.
-
-    A row holds the learner's diagnostics since the last one (mean loss, mean |Q|, the widths
-    of Gaussian q) and the env steps per second (each seed's steps; the batch runs S times as
-    many). With ``tensorboard``, the same numbers and every episode's return as scalars there.
-    """
-
-    def __init__(self, agent, seeds: list[int], episodes: int, tensorboard: Path | None):
-        self.agent, self.index = agent, {seed: i for i, seed in enumerate(seeds)}
-        self.episodes = episodes
-        self.entries: dict[int, list[dict[str, Any]]] = {seed: [] for seed in seeds}
-        self.last = {seed: (0, 0.0) for seed in seeds}  # (env steps, wall_s) of the last row
-        self.writers = {}
-        if tensorboard is not None:
-            self.writers = {seed: ScalarWriter(tensorboard / f"seed-{seed}") for seed in seeds}
-
-    def record(self, episode: Episode, metric: float) -> None:
-        """Log one finished training episode; every ``LOG_EVERY``-th and the last add a row."""
-        seed, steps = episode.seed, episode.env_steps
-        writer = self.writers.get(seed)
-        if writer is not None:
-            values = {"return": episode.episode_return, "metric": metric, "length": episode.length}
-            writer.add("episode", values, steps)
-        count = episode.episode + 1
-        if count % LOG_EVERY and count != self.episodes:
-            return
-        entry = {
-            "episode": count,
-            "env_steps": steps,
-            "env_steps_per_s": steps_per_second(steps, episode.wall_s, self.last[seed]),
-            **self.agent.diagnostics(self.index[seed]),
-        }
-        self.entries[seed].append(entry)
-        self.last[seed] = steps, episode.wall_s
-        if writer is not None:
-            writer.add("train", entry, steps)
-
-    def close(self) -> None:
-        """Flush TensorBoard's files."""
-        for writer in self.writers.values():
-            writer.close()
+def tensorboard_writers(folder: Path | None, seeds: list[int]) -> dict[int, ScalarWriter]:
+    """One TensorBoard writer per seed under ``folder`` (none without a folder)."""
+    if folder is None:
+        return {}
+    try:
+        check_tensorboard()
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    return {seed: ScalarWriter(folder / f"seed-{seed}") for seed in seeds}
 
 
 def write_run_record(out: Path, args, argv, config: LearnerConfig, env_kwargs) -> None:
@@ -248,14 +214,11 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> None:
         )
     except ValueError as error:
         raise UsageError(str(error)) from error
-    if args.tensorboard is not None:
-        try:
-            check_tensorboard()
-        except ValueError as error:
-            raise UsageError(str(error)) from error
+    writers = tensorboard_writers(args.tensorboard, args.seeds)
     write_run_record(out, args, argv, config, env_kwargs)
     rows: dict[int, list[dict[str, Any]]] = {seed: [] for seed in args.seeds}
-    log = TrainingLog(agent, args.seeds, args.episodes, args.tensorboard)
+    index = {seed: i for i, seed in enumerate(args.seeds)}
+    log = IterationLog(agent, len(args.seeds), args.episodes, LOG_EVERY)
     # a bar on a terminal; in a log file, where a bar is one long run of carriage returns, a
     # plain line per tenth of the run
     bar = not args.no_progress and sys.stderr.isatty()
@@ -269,7 +232,13 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> None:
         rows[episode.seed].append(
             result_row(episode, "ge-train", args.env_id, args.algorithm, args.algorithm, metric)
         )
-        log.record(episode, metric)
+        entry = log.record(index[episode.seed], episode)
+        writer = writers.get(episode.seed)
+        if writer is not None:
+            values = {"return": episode.episode_return, "metric": metric, "length": episode.length}
+            writer.add("episode", values, episode.env_steps)
+            if entry is not None:
+                writer.add("train", entry, episode.env_steps)
         done = sum(len(r) for r in rows.values())  # ge-train runs no greedy episodes
         if plain_lines and done * 10 // total > (done - 1) * 10 // total:
             print(f"ge-train: {done}/{total} episodes", file=sys.stderr, flush=True)
@@ -277,10 +246,12 @@ def train(args: argparse.Namespace, argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(1)  # measured faster for these tiny networks
     torch.set_flush_denormal(True)  # Adam's moments of unused weights decay into denormals
     finals = train_lockstep(agent, envs, args.seeds, args.episodes, record, progress=bar)
-    log.close()
+    for writer in writers.values():
+        writer.close()
     for i, seed in enumerate(args.seeds):
         write_results_csv(out / f"seed-{seed}.csv", rows[seed])
-        write_training_log(out / f"seed-{seed}.training.csv", log.entries[seed])
+        text = log.csv(i)
+        write_atomic(out / f"seed-{seed}.training.csv", lambda f, text=text: f.write(text))
         torch.save(finals[i], out / f"seed-{seed}.pt")
         single = make_agent(
             args.algorithm, envs[i].observation_space, envs[i].action_space, config, seed=seed

@@ -8,6 +8,8 @@ the same numbers, for users who watch runs that way.
 
 from __future__ import annotations
 
+import csv
+import io
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -66,15 +68,56 @@ class ScalarWriter:
         self.writer.close()
 
 
-def write_training_log(path: Path, entries: list[dict[str, Any]]) -> None:
-    """Write training log entries (dicts with the same keys) as a CSV, atomically."""
-    import csv
+class IterationLog:
+    """The training log of S seeds trained together, as ``ge-train`` and ``ge-eval`` write it.
 
-    from ge_agents.training import write_atomic
+    A row per seed at the end of every iteration of ``episodes_per_iteration`` training
+    episodes, and after its last of ``episodes``: ``iteration`` and ``episode`` (the iteration's
+    last training episode, both numbered as in the results rows), ``env_steps``,
+    ``env_steps_per_s`` (the seed's own steps since the last row; a lockstep batch runs S times
+    as many), then the learner's ``diagnostics`` since the last row: the mean loss, the mean
+    |Q| and the mean weight std of each layer of a Gaussian q. Without ``record_speed`` the
+    speed is blank, so that a rerun writes the same bytes.
+    """
 
-    def write(f) -> None:
-        writer = csv.DictWriter(f, fieldnames=list(entries[0]), lineterminator="\n")
+    def __init__(
+        self,
+        agent,
+        count: int,
+        episodes: int,
+        episodes_per_iteration: int,
+        record_speed: bool = True,
+    ):
+        self.agent, self.episodes, self.per_iteration = agent, episodes, episodes_per_iteration
+        self.record_speed = record_speed
+        self.entries: dict[int, list[dict[str, Any]]] = {i: [] for i in range(count)}
+        self.last = {i: (0, 0.0) for i in range(count)}  # (env steps, wall_s) of the last row
+
+    def record(self, index: int, episode) -> dict[str, Any] | None:
+        """Log seed ``index``'s finished training episode; the row it adds, if it ends one."""
+        done = episode.episode + 1
+        if done % self.per_iteration and done != self.episodes:
+            return None
+        steps = episode.env_steps
+        speed = steps_per_second(steps, episode.wall_s, self.last[index])
+        entry = {
+            "iteration": episode.episode // self.per_iteration,
+            "episode": episode.episode,
+            "env_steps": steps,
+            "env_steps_per_s": speed if self.record_speed else "",
+            **self.agent.diagnostics(index),
+        }
+        self.entries[index].append(entry)
+        self.last[index] = steps, episode.wall_s
+        return entry
+
+    def csv(self, index: int) -> str | None:
+        """Seed ``index``'s rows as CSV text (None before its first row)."""
+        rows = self.entries[index]
+        if not rows:
+            return None
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
-        writer.writerows(entries)
-
-    write_atomic(path, write)
+        writer.writerows(rows)
+        return text.getvalue()

@@ -91,7 +91,10 @@ def test_ge_train_trains_on_a_module_id_env(own_module, tmp_path):
 def test_an_unimportable_module_id_is_refused_naming_the_module(tmp_path, capsys):
     path = tmp_path / "bad.yaml"
     path.write_text(textwrap.dedent(PROTOCOL).replace("own_envs:", "no_such_user_module:"))
-    assert ge_eval(["run", str(path), "--out", str(tmp_path / "out"), "--no-progress"]) != 0
+    assert (
+        ge_eval(["run", str(path), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-progress"])
+        != 0
+    )
     err = capsys.readouterr().err
     assert "env.id" in err and "cannot import 'no_such_user_module'" in err
     assert "PYTHONPATH" in err

@@ -63,7 +63,10 @@ def test_the_training_log_has_a_row_per_iteration_with_the_loss_and_the_widths_o
         with open(path, newline="") as f:
             rows = list(csv.DictReader(f))
         assert [int(r["iteration"]) for r in rows] == [0, 1]
+        assert [int(r["episode"]) for r in rows] == [2, 5]  # each iteration's last
         assert [int(r["env_steps"]) for r in rows] == [3 * 14, 6 * 14]
+        header = ["iteration", "episode", "env_steps", "env_steps_per_s", "loss", "mean_abs_q"]
+        assert list(rows[0])[:6] == header  # the columns of ge-train's training logs
         assert set(columns) <= set(rows[0]) and ("sigma_theta_max" in rows[0]) == bool(columns)
         for column in columns:  # Gaussian weights start at sigma_theta = 0.017
             assert float(rows[0][column]) == pytest.approx(0.017, rel=0.05)

@@ -113,7 +113,7 @@ metrics: {window: 1}
 def test_ge_eval_records_the_config_that_ran_for_each_agent(tmp_path):
     path = tmp_path / "two-ges.yaml"
     path.write_text(textwrap.dedent(TWO_GES))
-    assert ge_eval(["run", str(path), "--out", str(tmp_path), "--no-progress"]) == 0
+    assert ge_eval(["run", str(path), "--out", str(tmp_path), "--jobs", "1", "--no-progress"]) == 0
     runs = Path(tmp_path) / "two-ges" / "runs"
     ge = json.loads((runs / "ge" / "seed-0.json").read_text())["resolved_config"]
     paper = json.loads((runs / "ge-paper" / "seed-0.json").read_text())["resolved_config"]

@@ -155,7 +155,10 @@ def test_ge_train_records_its_command_config_training_log_and_tensorboard_scalar
     assert record["env_kwargs"] == {"n": 5} and record["versions"]["torch"].startswith("2.")
     with open(out / "seed-1.training.csv", newline="") as f:
         log = list(csv.DictReader(f))
-    assert [int(row["episode"]) for row in log] == [20, 40]
+    assert [int(row["iteration"]) for row in log] == [0, 1]  # an iteration is 20 episodes
+    assert [int(row["episode"]) for row in log] == [19, 39]  # its last, as the results number it
+    header = ["iteration", "episode", "env_steps", "env_steps_per_s", "loss", "mean_abs_q"]
+    assert list(log[0])[:6] == header  # the columns of ge-eval's training logs
     assert float(log[1]["env_steps_per_s"]) > 0 and float(log[1]["mean_abs_q"]) > 0
     assert float(log[1]["loss"]) > 0 and 0 < float(log[1]["sigma_theta_0"]) < 1
     events = EventAccumulator(str(board / "seed-1")).Reload()

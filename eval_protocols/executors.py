@@ -1,0 +1,170 @@
+"""Where jobs run: in this process, on a local process pool, or on Ray; with progress bars.
+
+Every executor writes the same files: a job's results do not depend on where it ran, and a Ray
+task sends its files home for the driver to write under its own ``--out``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import torch
+from tqdm.auto import tqdm
+
+from eval_protocols.jobs import Job, RunOptions, plan, schedule
+from eval_protocols.lockstep import execute, record_failure
+from eval_protocols.recording import Files, write_kept, write_tensorboard
+from eval_protocols.spec import Protocol
+
+
+class Interrupted(Exception):
+    """Ctrl-C stopped the sweep; ``finished`` runs were written whole, the rest not at all."""
+
+    def __init__(self, finished: int):
+        super().__init__(f"interrupted: {finished} runs finished, rerun to resume")
+        self.finished = finished
+
+
+def _one_thread() -> None:
+    torch.set_num_threads(1)  # measured faster for these tiny networks
+    torch.set_flush_denormal(True)
+
+
+def _worker_init() -> None:
+    _one_thread()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops its workers itself
+    # A worker's bars are off, but tqdm's default lock is a named semaphore that a worker
+    # stopped by Ctrl-C would leak (Python then warns about it at exit): use a thread lock.
+    tqdm.set_lock(threading.RLock())
+
+
+def _run_jobs(
+    protocols: Sequence[Protocol],
+    out: Path,
+    jobs: int,
+    executor: str,
+    address: str | None,
+    progress: bool,
+    options: RunOptions,
+) -> dict[str, dict[str, str]]:
+    """Run every unfinished job of ``protocols`` on one pool, longest first; their statuses."""
+    todo = schedule(j for p in protocols for j in plan(p, out, options))
+    phase = " tuning" if protocols and protocols[0].phase else ""
+    names = [p.name for p in protocols]
+    desc = (
+        f"{names[0]}{phase} runs" if len(names) == 1 else f"{phase} runs of {len(names)} protocols"
+    )
+    # bars on a terminal; in a log file (not a terminal) a plain line per finished batch, since
+    # a bar there is one long run of carriage returns
+    plain = progress and not sys.stderr.isatty()
+    total = sum(len(j.members) for j in todo)
+    bars = progress and not plain
+    bar = tqdm(total=total, desc=desc.strip(), unit="run", disable=not bars)
+    total_episodes = sum(len(j.members) * j.protocol.budget.episodes for j in todo)
+    episodes = tqdm(total=total_episodes, desc="episodes", unit="ep", disable=not bars)
+    results: dict[str, dict[str, str]] = {name: {} for name in names}
+    finished = [0]
+
+    def collect(job: Job, statuses: dict[str, str]) -> None:
+        if options.tensorboard is not None:
+            write_tensorboard(job, statuses, options.tensorboard)
+        results[job.protocol.name].update(statuses)
+        bar.update(len(statuses))
+        finished[0] += len(statuses)
+        if plain:
+            print(f"{desc.strip()}: {finished[0]}/{total} finished", file=sys.stderr, flush=True)
+
+    try:
+        if todo and executor == "ray":
+            _run_ray(todo, collect, address)
+        elif todo and jobs <= 1:
+            _one_thread()
+            for job in todo:
+                collect(job, execute(job, _BarQueue(episodes)))
+        elif todo:
+            _run_pool(todo, collect, jobs, episodes)
+    except KeyboardInterrupt:
+        done = sum(status == "done" for r in results.values() for status in r.values())
+        raise Interrupted(done) from None
+    finally:
+        bar.close()
+        episodes.close()
+    return results
+
+
+class _BarQueue:
+    """A queue-like ``put`` that advances a progress bar (for in-process runs)."""
+
+    def __init__(self, bar: tqdm):
+        self.bar = bar
+
+    def put(self, count: int) -> None:
+        self.bar.update(count)
+
+
+def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm) -> None:
+    context = multiprocessing.get_context("spawn")
+    with (
+        context.Manager() as manager,
+        concurrent.futures.ProcessPoolExecutor(
+            jobs, mp_context=context, initializer=_worker_init
+        ) as pool,
+    ):
+        queue = manager.Queue()  # workers report finished episodes for the progress bar
+        # the pool starts jobs in submission order: the longest first, as ``schedule`` put them
+        futures = {pool.submit(execute, job, queue): job for job in todo}
+        try:
+            _collect_pool(futures, queue, collect, episodes)
+        except KeyboardInterrupt:  # stop now: unfinished runs have written nothing yet
+            for process in list(pool._processes.values()):  # no public way to stop a busy pool
+                process.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _collect_pool(futures: dict, queue, collect: Callable, episodes: tqdm) -> None:
+    """Collect the pool's jobs as they finish, advancing the episode bar from the queue."""
+    while futures:
+        done, _ = concurrent.futures.wait(futures, timeout=0.2, return_when="FIRST_COMPLETED")
+        while not queue.empty():
+            episodes.update(queue.get())
+        for future in done:
+            job = futures.pop(future)
+            try:
+                statuses = future.result()
+            except Exception as error:  # noqa: BLE001 - a worker died (killed, out of memory)
+                statuses = record_failure(job, f"worker failed: {error!r}\n")
+            collect(job, statuses)
+
+
+def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
+    try:
+        import ray
+    except ImportError as error:
+        raise ValueError("--executor ray needs Ray: pip install 'ge-exploration[ray]'") from error
+    ray.init(
+        address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False
+    )
+
+    @ray.remote(num_cpus=1)
+    def remote(job: Job) -> tuple[dict[int, str], list]:
+        _worker_init()
+        files = Files(job.out, keep=True)  # sent home: the driver writes them under its --out
+        return execute(job, files=files), files.kept
+
+    pending = {remote.remote(job): job for job in todo}  # Ray starts queued tasks in order
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        job = pending.pop(ready[0])
+        try:
+            statuses, kept = ray.get(ready[0])
+            write_kept(job.out, kept)
+        except Exception as error:  # noqa: BLE001 - a Ray worker or node died
+            statuses = record_failure(job, f"Ray task failed: {error!r}\n")
+        collect(job, statuses)
