@@ -50,7 +50,8 @@ def run(algorithm: str, seed: int, task: str, episodes: int, every: int, config:
         agree, gaps, spreads, goal, done = [], [], [], False, False
         while not done:
             acting, mean = agent.q_values(obs), agent.q_values(obs, explore=False)
-            action = agent.act(obs) if agent.algorithm.epsilon_greedy else int(acting.argmax())
+            # the rule's action from these values (a sampled theta is drawn once, not twice)
+            action = int(agent.acting.explore(np.array([acting.argmax()]))[0])
             agree.append(action == mean.argmax())
             top_two = np.sort(mean)[-2:]
             gaps.append(top_two[1] - top_two[0])

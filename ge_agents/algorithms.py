@@ -56,11 +56,20 @@ from typing import Any
 import gymnasium as gym
 import torch
 
+from ge_agents.acting import (
+    Acting,
+    ActionNoise,
+    EnsembleHead,
+    EpsilonGreedy,
+    Policy,
+    SampledTheta,
+)
 from ge_agents.actor_critic import ActorCriticLearner
 from ge_agents.config import LearnerConfig
-from ge_agents.learner import Learner, space_from_record, with_added_fields
+from ge_agents.learner import Learner
 from ge_agents.posteriors import DiracLinear, FactorizedLinear, GaussianLinear, IndependentLinear
 from ge_agents.returns import CategoricalReturn, GaussianReturn, PointReturn
+from ge_agents.saving import space_from_record, with_added_fields
 
 NOISY_LAYERS = {
     "independent": IndependentLinear,
@@ -92,18 +101,19 @@ class Algorithm:
     the ddpg family with ``bench/ddpg.py``)."""
     colour: str
     """Its colour in every figure (a matplotlib colour)."""
-    epsilon_greedy: bool = False
-    """Acting: take a uniformly random action with probability ``epsilon``."""
-    ensemble: bool = False
-    """q_phi is uniform over ``num_heads`` heads; act with one head per episode."""
-    actor_critic: bool = False
-    """Continuous actions: the network is the critic Q_theta(s, a) of a deterministic actor."""
-    action_noise: bool = False
-    """Actor-critic acting: add Gaussian noise to pi(s) (else act with pi(s) itself)."""
+    acting: type[Acting]
+    """The acting rule (``ge_agents.acting``): ``EpsilonGreedy``, ``SampledTheta``,
+    ``EnsembleHead`` (q_phi uniform over ``num_heads`` heads, one per episode), or an actor's
+    ``Policy`` or ``ActionNoise``."""
     defaults: Mapping[str, Any] = field(default_factory=lambda: {"resample": "step"})
     """The ``LearnerConfig`` fields this algorithm sets unless a config says otherwise
     (``resolve_config``); every row says when acting draws theta (``resample``)."""
     paper: str = ""
+
+    @property
+    def actor_critic(self) -> bool:
+        """Continuous actions: the network is the critic Q_theta(s, a) of a deterministic actor."""
+        return self.acting.continuous
 
     @property
     def regularized(self) -> bool:
@@ -139,6 +149,7 @@ _GE = Algorithm(
     returns=lambda c: GaussianReturn(c.sigma, noisy_targets=c.target_noise),
     step_cost=2.5,
     colour="#0173b2",  # blue
+    acting=SampledTheta,
     defaults={"resample": GE_HOLD},
     paper="Tang & Agrawal 2018, Exploration by Distributional RL, Algorithm 2",
 )
@@ -148,6 +159,7 @@ _GE_CATEGORICAL = Algorithm(
     returns=lambda c: CategoricalReturn(c.num_atoms, c.v_min, c.v_max, regularized=True),
     step_cost=4.1,
     colour="#000000",  # black
+    acting=SampledTheta,
     defaults={"resample": GE_HOLD},
     paper="Tang & Agrawal 2018, conclusion: GE with the Gaussian Z relaxed to a categorical",
 )
@@ -162,7 +174,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: PointReturn(),
         step_cost=1.0,
         colour="#029e73",  # bluish green
-        epsilon_greedy=True,
+        acting=EpsilonGreedy,
         paper="Mnih et al. 2013, Playing Atari with Deep Reinforcement Learning",
     ),
     Algorithm(
@@ -171,6 +183,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: PointReturn(),
         step_cost=2.3,
         colour="#de8f05",  # orange
+        acting=SampledTheta,
         paper="Fortunato et al. 2018, Noisy Networks for Exploration",
     ),
     _GE,
@@ -186,7 +199,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: PointReturn(),
         step_cost=5.0,  # each head owns a hidden layer: ~6x dqn's weights
         colour="#cc78bc",  # reddish purple
-        ensemble=True,
+        acting=EnsembleHead,
         paper="Osband et al. 2016, Deep Exploration via Bootstrapped DQN",
     ),
     Algorithm(
@@ -195,7 +208,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: CategoricalReturn(c.num_atoms, c.v_min, c.v_max),
         step_cost=1.5,
         colour="#8c564b",  # brown
-        epsilon_greedy=True,
+        acting=EpsilonGreedy,
         paper="Bellemare et al. 2017, A Distributional Perspective on Reinforcement Learning",
     ),
     _GE_CATEGORICAL,
@@ -212,8 +225,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: PointReturn(),
         step_cost=2.1,
         colour="#029e73",
-        actor_critic=True,
-        action_noise=True,
+        acting=ActionNoise,
         paper="Lillicrap et al. 2016, Continuous Control with Deep Reinforcement Learning",
     ),
     Algorithm(
@@ -222,7 +234,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: PointReturn(),
         step_cost=3.7,
         colour="#de8f05",
-        actor_critic=True,
+        acting=Policy,
         paper="Tang & Agrawal 2018, Section 4.4, with NoisyNet's critic",
     ),
     Algorithm(
@@ -231,7 +243,7 @@ ALGORITHMS: dict[str, Algorithm] = _rows(
         returns=lambda c: GaussianReturn(c.sigma, noisy_targets=c.target_noise),
         step_cost=3.9,
         colour="#0173b2",
-        actor_critic=True,
+        acting=Policy,
         paper="Tang & Agrawal 2018, Section 4.4, DDPG with a randomized (GE) critic",
     ),
 )

@@ -58,21 +58,12 @@ import numpy as np
 import torch
 
 from ge_agents import saving
-from ge_agents.acting import (
-    Acting,
-    ActionNoise,
-    EnsembleHead,
-    EpsilonGreedy,
-    Policy,
-    SampledTheta,
-)
 from ge_agents.buffers import ReplayBuffer
 from ge_agents.config import LearnerConfig, shared_config
 from ge_agents.diagnostics import TrainingLog
 from ge_agents.networks import ROW_ALIGNMENT, QNetwork
 from ge_agents.optimizers import make_optimizer, network_step
 from ge_agents.posteriors import Noise
-from ge_agents.saving import space_from_record, with_added_fields  # noqa: F401 (algorithms')
 
 if TYPE_CHECKING:
     from ge_agents.algorithms import Algorithm
@@ -105,15 +96,6 @@ class StepNoise(NamedTuple):
     """Per layer of the target network, for theta-_j ~ q_phi-."""
     returns: torch.Tensor | None
     """(S, B, K), for the targets' sigma eps (None for a return model without target noise)."""
-
-
-def _acting_rule(algorithm: Algorithm) -> type[Acting]:
-    """The acting rule the row's flags name."""
-    if algorithm.actor_critic:
-        return ActionNoise if algorithm.action_noise else Policy
-    if algorithm.ensemble:
-        return EnsembleHead
-    return EpsilonGreedy if algorithm.epsilon_greedy else SampledTheta
 
 
 class Learner:
@@ -150,9 +132,7 @@ class Learner:
         self.obs_dim, self.num_actions = self._check_spaces(observation_space, action_space)
         self.observation_space, self.action_space = observation_space, action_space
         self.rngs, self.generators = map(list, zip(*map(seed_streams, self.seeds), strict=True))
-        self.acting = _acting_rule(algorithm)(
-            self.seed_configs, action_space, self.rngs, self.generators
-        )
+        self.acting = algorithm.acting(self.seed_configs, action_space, self.rngs, self.generators)
         self.num_heads = self.acting.num_heads
         self.returns = algorithm.returns(self.config)
         if hasattr(self.returns, "sigma"):  # one sigma per seed
