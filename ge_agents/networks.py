@@ -366,6 +366,6 @@ class QNetwork(nn.Module):
         return torch.nn.functional.pad(dout, (0, spare)) if spare else dout
 
     def resample(self, seeds: torch.Tensor, generators) -> None:
-        """Draw a new held theta for the seeds whose index is in ``seeds``."""
+        """Draw every layer's new held noise for the seeds whose index is in ``seeds``."""
         for layer in self.layers:
             layer.resample(seeds, generators)

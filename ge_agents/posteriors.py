@@ -14,8 +14,8 @@ thetas (``Noise``):
   sampling the outputs samples theta exactly and costs out, not in x out, normals. NoisyNet's
   layers (``IndependentLinear``, ``FactorizedLinear``) draw one theta per seed per pass, for the
   whole minibatch, as Fortunato et al. (2018) do.
-- ``HELD``: the theta last drawn by ``resample`` (acting with theta held for an episode, or for
-  k steps).
+- ``HELD``: theta = mu + sigma eps with the noise eps last drawn by ``resample`` (acting with
+  the noise held for an episode, or for k steps; theta still moves with mu and sigma).
 
 The three Gaussian layers differ as the papers define them:
 
@@ -300,7 +300,7 @@ class GaussianLinear(DiracLinear):
 
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
-        """Draw a new held theta for the seeds whose index is in ``seeds``."""
+        """Draw new held noise for the seeds whose index is in ``seeds``."""
         for s in seeds.tolist():
             self.weight_eps[s].normal_(generator=generators[s])
             self.bias_eps[s].normal_(generator=generators[s])
@@ -390,7 +390,7 @@ class IndependentLinear(DiracLinear):
 
     @torch.no_grad()
     def resample(self, seeds: torch.Tensor, generators) -> None:
-        """Draw a new held theta for the seeds whose index is in ``seeds``."""
+        """Draw new held noise for the seeds whose index is in ``seeds``."""
         _redraw(self.held_eps, seeds, generators)
 
 
