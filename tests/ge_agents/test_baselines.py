@@ -97,26 +97,53 @@ def test_noisynet_rho_sets_the_initial_sigma_so_a_rho_grid_is_a_grid_of_initial_
 # Fingerprints of 300 steps (learning from step 50) of seed 3 on its task_env, recorded before
 # Fortunato's layer became the default, when ``noisynet`` was GE's layer and Bootstrapped DQN's
 # heads were linear: sha256 of the actions, of the losses and of the final phi, and the greedy
-# action values in hex. Bits of this machine's kernels (torch 2.13.0 CPU, one thread).
+# action values in hex (torch 2.13.0 CPU, one thread). The kernels' bits differ from one CPU to
+# another, so each machine the project has run on has its recording: the first as recorded
+# when the option was made, the second by running that earlier commit (8b370bf^) on an AVX2
+# AMD EPYC. The option must give one machine's bits exactly.
 BEFORE = {
-    ("noisynet", "noise", "ge"): (
-        "e62b1d72e5ef86e121c02eec129136eb3565d398995394a3e45d917115855510",
-        "b9900ddab70048b44d42cba5709782effa93795135d12569efcb0d31aa8a8211",
-        "11126235fe749c8f28d0387651250c901daa7c6a1c3d13100f78b665f9ea96c7",
-        ["0x1.a1d6b20000000p-4", "0x1.9b3f3a0000000p+1"],
-    ),
-    ("bdqn", "head_hidden_layer", False): (
-        "9331f1027e80657db9f5d440713497b4cc7938f104adefa92ab364567f1eeae6",
-        "7dca0df418e93620ed1654ad365f2aaceb8db21659360bdddd1b989886c53d88",
-        "114a2ba33a3aa01ba812aabb2891ccef6ad37fc3857865b5bb56d421ddd1a6f5",
-        ["0x1.7748940000000p-7", "0x1.7e3c1e0000000p+1"],
-    ),
-    ("ddpg-noisynet", "noise", "ge"): (
-        "4c0e0338ddb275413b497629fb975b9d9b5a158e52d8d2cfe7d934ff655685e3",
-        "09333908e4afa554c71570a68f2507077b589e416fb616c009de50cbf29cdec5",
-        "50304a215efea260ecdeb134b06476f574414d9f08296df1d9a6dd2f5d91a7e9",
-        None,
-    ),
+    ("noisynet", "noise", "ge"): [
+        (
+            "e62b1d72e5ef86e121c02eec129136eb3565d398995394a3e45d917115855510",
+            "b9900ddab70048b44d42cba5709782effa93795135d12569efcb0d31aa8a8211",
+            "11126235fe749c8f28d0387651250c901daa7c6a1c3d13100f78b665f9ea96c7",
+            ["0x1.a1d6b20000000p-4", "0x1.9b3f3a0000000p+1"],
+        ),
+        (
+            "e62b1d72e5ef86e121c02eec129136eb3565d398995394a3e45d917115855510",
+            "e489e18c36bac1aac370d68c6794e1608db6d7d922681d0c2286a8fd9242e82c",
+            "fb10ccd853c98971a8825480d337585245ece16594024fc5add4d5becd03fbb8",
+            ["0x1.a1d6940000000p-4", "0x1.9b3f3a0000000p+1"],
+        ),
+    ],
+    ("bdqn", "head_hidden_layer", False): [
+        (
+            "9331f1027e80657db9f5d440713497b4cc7938f104adefa92ab364567f1eeae6",
+            "7dca0df418e93620ed1654ad365f2aaceb8db21659360bdddd1b989886c53d88",
+            "114a2ba33a3aa01ba812aabb2891ccef6ad37fc3857865b5bb56d421ddd1a6f5",
+            ["0x1.7748940000000p-7", "0x1.7e3c1e0000000p+1"],
+        ),
+        (
+            "9331f1027e80657db9f5d440713497b4cc7938f104adefa92ab364567f1eeae6",
+            "7dca0df418e93620ed1654ad365f2aaceb8db21659360bdddd1b989886c53d88",
+            "114a2ba33a3aa01ba812aabb2891ccef6ad37fc3857865b5bb56d421ddd1a6f5",
+            ["0x1.7748400000000p-7", "0x1.7e3c1c0000000p+1"],
+        ),
+    ],
+    ("ddpg-noisynet", "noise", "ge"): [
+        (
+            "4c0e0338ddb275413b497629fb975b9d9b5a158e52d8d2cfe7d934ff655685e3",
+            "09333908e4afa554c71570a68f2507077b589e416fb616c009de50cbf29cdec5",
+            "50304a215efea260ecdeb134b06476f574414d9f08296df1d9a6dd2f5d91a7e9",
+            None,
+        ),
+        (
+            "07e9897dd5baa722dd961ef51a7f0c5e826dbafde18f817ab7c5ef6cec8dbbcd",
+            "a0000fbde2284c79caa9fe51be5700e6dc0562ce65c8b2012deb899e8f733cb6",
+            "233fc5a8569d5fa88ccb2334bac7789c0d4140b4a2cbce1a67726ee451ee87f4",
+            None,
+        ),
+    ],
 }
 
 
@@ -140,11 +167,11 @@ def test_the_option_keeping_the_earlier_form_gives_the_earlier_numbers_bit_for_b
         actions.append(action)
         obs = env.reset()[0] if terminated or truncated else next_obs
     phi = agent.online.phi.detach().numpy()
-    found = (sha256(actions), sha256(losses), sha256(phi, np.float32))
-    assert found == BEFORE[key][:3]
-    if BEFORE[key][3] is not None:
+    greedy = None
+    if algorithm != "ddpg-noisynet":  # a critic's values need an action
         greedy = [float(q).hex() for q in agent.q_values(obs, explore=False)]
-        assert greedy == BEFORE[key][3]
+    found = (sha256(actions), sha256(losses), sha256(phi, np.float32), greedy)
+    assert found in BEFORE[key]
 
 
 # ---- Bootstrapped DQN ----------------------------------------------------------------------
