@@ -1,7 +1,8 @@
 # The demo (`make demo`): the paper's point in about 80 s on 2 cores. On a 100-state chain
 # DQN's epsilon-greedy dithering does not find the far end in 200 episodes, while GE (the paper's
 # algorithm exactly: flat prior, sigma 0.1) explores deep enough to find it and then exploits it.
-# Measured here: GE solved 4 of 4 seeds (median 164 episodes), DQN 0 of 4.
+# Measured: GE solved 4 of 4 seeds (median 164 episodes), or 3 of 4 (median 198, the fourth at
+# 9.95 of 10) on an AVX2 AMD EPYC, its greedy policy optimal on all 4 there; DQN 0 of 4.
 name: demo-chain-n100
 description: GE vs DQN on a 100-state chain (demo)
 env: {id: ChainMDP-v0, kwargs: {n: 100}}

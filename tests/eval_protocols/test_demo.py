@@ -22,6 +22,12 @@ def test_the_demo_shows_ge_solving_the_100_state_chain_where_dqn_does_not(tmp_pa
             run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")
         ]
         final[agent] = final_scores(np.stack(per_seed), protocol.metrics.window)
-    # Measured when this was written: GE 10.25, 10.25, 11.0, 10.9; DQN 0.108 on every seed.
-    assert (final["ge"] >= 10).all(), final
-    assert (final["dqn"] < 10).all(), final
+    # Measured: GE 10.25, 10.25, 11.0, 10.9 on the machine this was written on, 10.25, 9.95,
+    # 10.15, 10.9 on an AVX2 AMD EPYC (its kernels' bits differ); DQN 0.108 on every seed of
+    # both. Optimal is 11; the far end pays 1 a step, and epsilon-greedy DQN never finds it.
+    assert (final["ge"] > 9).all() and (final["dqn"] < 1).all(), final
+    evals = results[results["phase"] == "eval"]
+    last = evals[evals["iteration"] == evals["iteration"].max()]
+    greedy = last.groupby("agent")["metric"].apply(list).to_dict()
+    assert greedy["ge"] == [11.0] * 4, greedy  # every seed's greedy policy is optimal
+    assert max(greedy["dqn"]) < 1, greedy
