@@ -1,4 +1,4 @@
-# The demo (`make demo`): the paper's point in about 80 s on 2 cores. On a 100-state chain
+# The demo (`make demo`): the paper's point in 80 to 120 s on 2 cores. On a 100-state chain
 # DQN's epsilon-greedy dithering does not find the far end in 200 episodes, while GE (the paper's
 # algorithm exactly: flat prior, sigma 0.1) explores deep enough to find it and then exploits it.
 # Measured: GE solved 4 of 4 seeds (median 164 episodes), or 3 of 4 (median 198, the fourth at
