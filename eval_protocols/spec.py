@@ -21,7 +21,7 @@ import gymnasium as gym
 import yaml
 
 import ge_envs
-from ge_agents import ALGORITHMS, LearnerConfig
+from ge_agents import ALGORITHMS, resolve_config
 from ge_agents.algorithms import action_mismatch
 
 NAME_PATTERN = re.compile(r"^[a-z0-9-]+$")
@@ -237,7 +237,7 @@ def _check_agent(source: str, path: str, value: Any) -> AgentSpec:
         allowed = [*ALGORITHMS, "package.module:Factory"]
         _fail(source, f"{path}.algorithm", f"unknown algorithm {algorithm!r}; allowed: {allowed}")
     try:
-        LearnerConfig.from_dict(config)
+        resolve_config(algorithm, config)  # the config as it will run
     except (TypeError, ValueError) as error:
         _fail(source, f"{path}.config", str(error))
     return AgentSpec(algorithm, dict(config))
