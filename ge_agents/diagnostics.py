@@ -18,7 +18,7 @@ RECENT_STATES = 256
 """Stored transitions the training log's mean |Q| is measured on."""
 
 
-class TrainingLog:
+class Diagnostics:
     """Each seed's losses since its last entry, and the mean |Q| of the last entries."""
 
     def __init__(self, num_seeds: int):

@@ -60,7 +60,7 @@ import torch
 from ge_agents import saving
 from ge_agents.buffers import ReplayBuffer
 from ge_agents.config import LearnerConfig, shared_config
-from ge_agents.diagnostics import TrainingLog
+from ge_agents.diagnostics import Diagnostics
 from ge_agents.networks import ROW_ALIGNMENT, QNetwork
 from ge_agents.optimizers import make_optimizer, network_step
 from ge_agents.posteriors import Noise
@@ -159,7 +159,7 @@ class Learner:
             self.num_seeds, self.config.buffer_size, self.obs_dim, self.num_heads, self.action_dim
         )
         self.env_steps, self.updates = 0, 0
-        self.log = TrainingLog(self.num_seeds)
+        self.log = Diagnostics(self.num_seeds)
         self.acting.start_episodes(np.arange(self.num_seeds), self.online)
 
     _check_spaces = staticmethod(_check_spaces)
@@ -379,7 +379,7 @@ class Learner:
     # ---- diagnostics and saving ---------------------------------------------------------------
 
     def diagnostics(self, seed_index: int = 0) -> dict[str, float]:
-        """One seed's training log entry (``TrainingLog.entry``), and a fresh loss average."""
+        """One seed's training log entry (``Diagnostics.entry``), and a fresh loss average."""
         return self.log.entry(self, seed_index)
 
     def mean_abs_q(self, count: int) -> torch.Tensor:
