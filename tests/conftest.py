@@ -40,3 +40,22 @@ def process_pools_in_tests_marked_pool(request, monkeypatch):
     if request.node.get_closest_marker("pool") is not None:
         for (module, name), pool in POOLS.items():
             monkeypatch.setattr(module, name, pool)
+
+
+LONGEST_FILES = (  # seconds per file, measured on 2 cores (one per xdist worker)
+    "tests/ge_agents/test_actor_critic_learning.py",  # 170
+    "tests/ge_agents/test_sparse_mountaincar.py",  # 150
+    "tests/ge_agents/test_sparse_acrobot.py",  # 150
+    "tests/eval_protocols/test_demo.py",  # 145
+    "tests/ge_agents/test_reproducibility.py",  # 140
+    "tests/ge_agents/test_widths.py",  # 95
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The longest files first, so both of make test's workers start on one and neither is
+    left finishing a long file alone at the end (xdist hands out files in collection order).
+    """
+    rank = {path: i for i, path in enumerate(LONGEST_FILES)}
+    root = config.rootpath
+    items.sort(key=lambda item: rank.get(item.path.relative_to(root).as_posix(), len(rank)))

@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import ge_envs  # noqa: F401
+import ge_envs
 from ge_agents import ALGORITHMS, make_agent
 from ge_agents.training import Episode, train_lockstep
 from ge_envs.chain_mdp import RIGHT_END_REWARD, STEPS_IN_GOAL
@@ -270,3 +270,24 @@ def unlucky_seeds(algorithm, n, count):
     seeds would solve the chain in episode 1 whatever the algorithm.
     """
     return [s for s in range(100) if not initial_greedy_reaches_goal(algorithm, n, s)][:count]
+
+
+# ---- the sparse tasks' learning checks --------------------------------------------------------
+
+SPARSE_SEEDS, SPARSE_EPISODES, SPARSE_WINDOW = [0, 1], 200, 20
+
+
+def final_sparse_metrics(algorithm, env_id):
+    """Each seed's mean paper metric over its last 20 of 200 training episodes at the defaults.
+
+    Seeds 0 and 1 in lockstep, denormals flushed as ge-train and ge-eval flush them.
+    """
+    runs = train_seeds(algorithm, env_id, SPARSE_SEEDS, SPARSE_EPISODES, flush_denormals=True)
+    finals = []
+    for run in runs.values():
+        last = run.train[-SPARSE_WINDOW:]
+        metric = [
+            ge_envs.paper_metric(env_id, e.episode_return, e.length, e.terminated) for e in last
+        ]
+        finals.append(float(np.mean(metric)))
+    return finals
