@@ -107,15 +107,6 @@ def build_parser() -> Parser:
     return parser
 
 
-def _protocol_of(folder: Path):
-    from eval_protocols import spec
-
-    path = folder / "protocol.yaml"
-    if not path.is_file():
-        raise UsageError(f"{folder}: not a results folder (no protocol.yaml); pass DIR/<protocol>")
-    return spec.load(str(path))
-
-
 def _check_out_folder(out: Path, protocols) -> None:
     """``--out`` and each ``--out/<protocol>`` must be folders (or not exist yet)."""
     for path in (out, *(out / p.name for p in protocols)):
@@ -211,7 +202,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "run":
             return _run(args, argv)
-        protocol = _protocol_of(args.folder)
+        from eval_protocols.seeds import check_one_schedule
+        from eval_protocols.spec import load_results_protocol
+
+        protocol = load_results_protocol(args.folder)
+        check_one_schedule(args.folder)
         if args.command == "plot":
             from eval_protocols.plots import plot_folder
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import numbers
 import time
 import traceback
 from typing import Any
@@ -14,7 +16,7 @@ import torch
 import ge_envs
 from eval_protocols.jobs import Job
 from eval_protocols.recording import Files, RunRecorder, TrajectoryRecorder, VisitRecorder
-from eval_protocols.seeds import run_seeds
+from eval_protocols.seeds import SCHEDULE_VERSION, run_seeds
 from eval_protocols.spec import Protocol, is_outside_agent, load_outside_agent
 from ge_agents import make_agent, resolve_config
 from ge_agents.run_log import package_versions
@@ -26,11 +28,13 @@ class OutsideAgent:
 
     The outside agent implements ``act(obs, explore=True)``, ``observe(obs, action, reward,
     next_obs, terminated, truncated)`` and ``update()``; its factory is called as
-    ``Factory(observation_space, action_space, config, seed)``.
+    ``Factory(observation_space, action_space, config, seed)``. The numbers of the dicts that
+    ``update()`` returns go into the run's training log, averaged over each iteration.
     """
 
     def __init__(self, agent: Any):
         self.agent = agent
+        self.sums: dict[str, tuple[float, int]] = {}  # key -> (sum, count) since the last row
 
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
         """Act on the one seed's observation."""
@@ -41,8 +45,19 @@ class OutsideAgent:
         self.agent.observe(obs[0], action[0], reward[0], next_obs[0], terminated[0], truncated[0])
 
     def update(self) -> dict:
-        """Let the agent learn."""
-        return self.agent.update() or {}
+        """Let the agent learn; keep the numbers of what it returns for the training log."""
+        info = self.agent.update() or {}
+        for key, value in info.items():
+            if isinstance(value, numbers.Real) and not isinstance(value, bool):
+                total, count = self.sums.get(key, (0.0, 0))
+                self.sums[key] = (total + float(value), count + 1)
+        return info
+
+    def diagnostics(self, seed_index: int = 0) -> dict[str, float]:
+        """The mean of each number ``update()`` returned since the last call, then reset."""
+        means = {key: total / count for key, (total, count) in self.sums.items()}
+        self.sums = {}
+        return means
 
 
 def _make_agent(job: Job, env: gym.Env, agent_seeds: list[int]):
@@ -63,10 +78,21 @@ def _initial_greedy_reaches(
 ) -> list[bool | None]:
     """Chain only: whether each seed's untrained greedy policy reaches sN (a "lucky" start).
 
-    Not asked of outside agents: their greedy acting might draw from their random streams.
+    An outside agent is asked through a deep copy, since its greedy acting might draw from
+    its random streams; one that cannot be copied or cannot act is "not checked" (None).
     """
-    if not protocol.env_id.endswith("ChainMDP-v0") or is_outside_agent(algorithm):
+    if not protocol.env_id.endswith("ChainMDP-v0"):
         return [None] * count
+    if not is_outside_agent(algorithm):
+        return _greedy_reaches(agent, env, count)
+    try:
+        return _greedy_reaches(copy.deepcopy(agent), env, count)
+    except Exception:  # noqa: BLE001 - whatever the agent raises, the check is skipped
+        return [None] * count
+
+
+def _greedy_reaches(agent, env: gym.Env, count: int) -> list[bool]:
+    """Whether each of the ``count`` seeds' greedy policy reaches the chain's sN."""
     reaches = []
     for i in range(count):
         obs, _ = env.reset(seed=0)
@@ -90,7 +116,7 @@ def execute(job: Job, episodes_done=None, files: Files | None = None) -> dict[st
     """
     protocol = job.protocol
     files = files or Files(job.out)
-    seeds = [run_seeds(protocol.name, run.agent, run.grid_point, s) for run, s in job.members]
+    seeds = [run_seeds(protocol.env_id, protocol.env_kwargs, s) for _, s in job.members]
     try:
         return _train_and_write(job, seeds, episodes_done, files)
     except Exception:  # noqa: BLE001 - any failure of a run is recorded and the sweep goes on
@@ -179,6 +205,7 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
             "resolved_config": _resolved_config(job.algorithm, run.config),
             **common,
             "seed": seed,
+            "seed_schedule": SCHEDULE_VERSION,
             **derived._asdict(),
             "initial_greedy_reaches": reached,
         }

@@ -361,7 +361,7 @@ def _folder_task(folder: Path, window: int | None, index: int) -> _Task:
         return _frame_task(frame, window, index, name=folder.name)
     from eval_protocols import spec
 
-    protocol = spec.load(str(folder / "protocol.yaml"))
+    protocol = spec.load_results_protocol(folder)
     scores = final_by_run(frame, protocol.metrics.window if window is None else window)
     return _Task(protocol.name, protocol.env_id, dict(protocol.env_kwargs), scores)
 

@@ -142,10 +142,8 @@ class RunRecorder:
         self.trajectories = {i: [] for i in members}
         self.failed: dict[int, str] = {}
         budget, record_speed = job.protocol.budget, job.options.record_wall_time
-        self.log = None  # an outside agent has no diagnostics to log
-        if hasattr(agent, "diagnostics"):
-            count, per_iteration = len(job.members), budget.episodes_per_iteration
-            self.log = IterationLog(agent, count, budget.episodes, per_iteration, record_speed)
+        count, per_iteration = len(job.members), budget.episodes_per_iteration
+        self.log = IterationLog(agent, count, budget.episodes, per_iteration, record_speed)
 
     def record(self, episode: Episode) -> None:
         """``train_lockstep``'s ``on_episode``: one result row, and visits and trajectories."""
@@ -175,22 +173,19 @@ class RunRecorder:
         self.rows[i].append(row)
         if episode.phase == "train":
             self._record_states(i, episode, row["iteration"])
-            if self.log is not None:
-                self.log.record(i, episode)
+            self.log.record(i, episode)
 
     def state(self) -> dict:
         """What has been recorded so far, for a checkpoint."""
         state = {key: copy.deepcopy(getattr(self, key)) for key in RECORDED}
-        if self.log is not None:
-            state["log"] = copy.deepcopy((self.log.entries, self.log.last))
+        state["log"] = copy.deepcopy((self.log.entries, self.log.last))
         return state
 
     def restore(self, state: dict) -> None:
         """Go on from a checkpoint's ``state()``."""
         for key in RECORDED:
             setattr(self, key, state[key])
-        if self.log is not None:
-            self.log.entries, self.log.last = state["log"]
+        self.log.entries, self.log.last = state["log"]
 
     def _record_states(self, i: int, episode: Episode, iteration: int) -> None:
         env = self.envs[i]
@@ -218,7 +213,7 @@ class RunRecorder:
             dim = int(np.prod(env.observation_space.shape))
             header = ["iteration", "episode", "step", *(f"obs_{k}" for k in range(dim))]
             files.write(job.path(i, ".trajectories.csv"), csv_text(header, self.trajectories[i]))
-        log = None if self.log is None else self.log.csv(i)
+        log = self.log.csv(i)
         if log is not None:
             files.write(job.path(i, ".training.csv"), log)
         if job.options.save_agents and hasattr(self.agent, "state"):  # built-in agents

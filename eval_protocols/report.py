@@ -116,12 +116,16 @@ def report(folder: Path, protocol) -> str:
     train = frame[frame["phase"] == "train"]
     summaries = _summaries(folder)
     lucky = {key for key, s in summaries.items() if s.get("initial_greedy_reaches")}
+    on_chain = protocol.env_id.endswith("ChainMDP-v0")  # the only task with a lucky-start check
+    unchecked = {
+        key for key, s in summaries.items() if on_chain and s.get("initial_greedy_reaches") is None
+    }
     failed: dict[str, int] = {}
     for path in Path(folder).glob("runs/*/seed-*.failed.txt"):
         failed[path.parent.name] = failed.get(path.parent.name, 0) + 1
-    is_lucky = np.array(
-        [(a, s) in lucky for a, s in zip(frame["agent"], frame["seed"], strict=True)], dtype=bool
-    )
+    runs = list(zip(frame["agent"], frame["seed"], strict=True))
+    is_lucky = np.array([run in lucky for run in runs], dtype=bool)
+    is_unchecked = np.array([run in unchecked for run in runs], dtype=bool)
     threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
     lines = [
         f"# {protocol.name}: {protocol.description}",
@@ -139,22 +143,35 @@ def report(folder: Path, protocol) -> str:
     counts = {}
     for agent, rows in train.groupby("agent"):
         finished = rows["seed"].nunique()
-        lucky_runs = sum((agent, s) in lucky for s in rows["seed"].unique())
+        seeds = rows["seed"].unique()
+        lucky_runs = sum((agent, s) in lucky for s in seeds)
+        unchecked_runs = sum((agent, s) in unchecked for s in seeds)
         started = finished + failed.get(agent, 0)
-        counts[agent] = f"{finished} of {started} finished, {lucky_runs} lucky"
+        counts[agent] = f"{finished} of {started} finished, " + (
+            f"{lucky_runs} lucky"
+            if not unchecked_runs
+            else f"{lucky_runs} lucky, {unchecked_runs} not checked"
+        )
     lines += [
         f"All finished runs ({train.groupby(['agent', 'seed']).ngroups}), as the curves show "
         "them; `runs`: the runs each row's numbers cover.",
         "",
         *_table(frame, protocol, counts),
     ]
-    if is_lucky.any():
-        plain = frame[~is_lucky]
+    if is_lucky.any() or is_unchecked.any():
+        plain = frame[~is_lucky & ~is_unchecked]
         covered = plain[plain["phase"] == "train"].groupby(["agent", "seed"]).ngroups
+        left_out = sorted({agent for agent, _ in unchecked})
+        not_checked = (
+            f" Not checked, so left out: the runs of {', '.join(left_out)} (the agent could not "
+            "be copied, or its greedy acting raised)."
+            if left_out
+            else ""
+        )
         lines += [
             "",
-            f"Without the lucky starts ({covered} runs): runs whose untrained greedy policy does "
-            "not already reach sN.",
+            f"Without the lucky starts ({covered} runs): runs whose untrained greedy policy was "
+            f"checked and does not already reach sN.{not_checked}",
             "",
             *(_table(plain, protocol, {}) if covered else ["(none)"]),
         ]

@@ -28,6 +28,7 @@ from eval_protocols.jobs import (
 )
 from eval_protocols.lockstep import execute, record_failure
 from eval_protocols.results import write_text_atomic
+from eval_protocols.seeds import SCHEDULE_VERSION, check_one_schedule
 from eval_protocols.spec import Protocol
 from eval_protocols.tuning import select
 
@@ -84,7 +85,8 @@ def run_protocols(
     """Run every unfinished job of several protocols on one pool, longest expected job first.
 
     Each protocol writes its files exactly as it would alone. Nothing runs if two protocols share
-    a name or an ``out`` folder holds a different version of one (``ValueError``). Protocols
+    a name or an ``out`` folder holds a different version of one or runs of another seed
+    schedule (``ValueError``). Protocols
     with a ``tune`` section first run their tuning sweeps (all on one pool), then each tuned
     agent is evaluated at its chosen point (``eval_protocols.tuning``).
 
@@ -98,6 +100,9 @@ def run_protocols(
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
+    for protocol in protocols:
+        for folder in (Path(out) / protocol.name, Path(out) / protocol.name / "tuning"):
+            check_one_schedule(folder, SCHEDULE_VERSION)
     for protocol in protocols:
         write_protocol(protocol, out)
     if command is not None:  # what ran here, one line per invocation

@@ -1,25 +1,64 @@
-"""The seed schedule: one documented derivation from a run's identity to its random seeds.
+"""The seed schedule: a run's random seeds, a function of its task and its seed index alone.
 
-A run is identified by (protocol name, agent label, grid point, seed). Its entropy is::
+The task is the env ID (without a ``module:`` prefix, which only says where it is registered)
+and its kwargs, written as canonical JSON::
 
-    words = [seed, h(protocol), h(agent label), h(grid point)]
+    task = json.dumps({"id": env_id, "kwargs": kwargs}, sort_keys=True, separators=(",", ":"))
     h(text) = first 8 bytes of sha256(text.encode()), as a big-endian unsigned integer
-    state = numpy.random.SeedSequence(words).generate_state(3, numpy.uint32)
-    env_seed, eval_env_seed, agent_seed = state
+    env_seed, eval_env_seed = numpy.random.SeedSequence([seed, h(task)]).generate_state(2, uint32)
+    agent_seed = seed
 
 ``env_seed`` seeds the first ``reset`` of the training env, ``eval_env_seed`` that of the env
 the greedy evaluation episodes run on, and ``agent_seed`` is the agent's seed: ``ge_agents``
-derives the agent's numpy and torch streams from it alone (``ge_agents.learner.seed_streams``).
-The grid point is ``""`` outside a grid. Nothing depends on the executor, the job count or the
-order the runs are done in.
+derives the agent's numpy and torch streams from it alone (``ge_agents.learner.seed_streams``),
+so seed ``k`` of a protocol is ``make_agent(..., seed=k)`` and ``ge-train --seeds k``'s agent.
+
+Nothing else enters: not the protocol's name, the agent's label, its algorithm or grid point,
+the executor, the job count or the order the runs are done in. Every agent of every study
+meets the same environments at seed ``k`` (common random numbers, so two agents' runs pair up),
+and a copy of a protocol under another name reproduces its runs bit for bit. The points of a
+grid share their agent seed too, so a tuning sweep compares its points on the same draws.
+
+``SCHEDULE_VERSION`` names this derivation and every run's summary records it as
+``seed_schedule``. Version 1 (summaries without the field) derived all three seeds from
+(protocol name, agent label, grid point, seed); one results folder never mixes versions.
 """
 
 from __future__ import annotations
 
 import hashlib
-from typing import NamedTuple
+import json
+from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
+
+SCHEDULE_VERSION = 2
+
+
+def schedule_versions(folder: Path) -> dict[int, str]:
+    """Seed schedule version -> one run of results folder ``folder`` that used it."""
+    versions: dict[int, str] = {}
+    for path in sorted(Path(folder).glob("runs/*/seed-*[0-9].json")):
+        version = json.loads(path.read_text()).get("seed_schedule", 1)
+        versions.setdefault(version, f"{path.parent.name}/{path.stem}")
+    return versions
+
+
+def check_one_schedule(folder: Path, version: int | None = None) -> None:
+    """Refuse (``ValueError``) a results folder whose runs mix seed schedules.
+
+    With ``version`` (a sweep about to add runs), runs of any other schedule are refused too.
+    """
+    versions = schedule_versions(folder)
+    if version is not None:
+        versions.setdefault(version, "this version of ge-eval")
+    if len(versions) > 1:
+        (a, run_a), (b, run_b) = sorted(versions.items())[:2]
+        raise ValueError(
+            f"{folder} mixes seed schedules {a} ({run_a}) and {b} ({run_b}); "
+            "runs of different schedules do not compare: use another --out"
+        )
 
 
 class RunSeeds(NamedTuple):
@@ -35,8 +74,14 @@ def _word(text: str) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big")
 
 
-def run_seeds(protocol: str, agent: str, grid_point: str, seed: int) -> RunSeeds:
-    """Derive the env, eval-env and agent seeds of one run (see the module docstring)."""
-    words = [seed, _word(protocol), _word(agent), _word(grid_point)]
-    state = np.random.SeedSequence(words).generate_state(3, np.uint32)
-    return RunSeeds(*(int(x) for x in state))
+def task_key(env_id: str, env_kwargs: dict[str, Any]) -> str:
+    """The task as canonical JSON: the env ID without its ``module:`` prefix, and its kwargs."""
+    task = {"id": env_id.rpartition(":")[2], "kwargs": env_kwargs}
+    return json.dumps(task, sort_keys=True, separators=(",", ":"))
+
+
+def run_seeds(env_id: str, env_kwargs: dict[str, Any], seed: int) -> RunSeeds:
+    """The env, eval-env and agent seeds of seed index ``seed`` on a task (see above)."""
+    words = [seed, _word(task_key(env_id, env_kwargs))]
+    env_seed, eval_env_seed = np.random.SeedSequence(words).generate_state(2, np.uint32)
+    return RunSeeds(int(env_seed), int(eval_env_seed), seed)

@@ -207,6 +207,12 @@ def _deep_merge(base: dict, overrides: dict) -> dict:
     return merged
 
 
+IMPORT_HINT = (
+    "make its module importable where ge-eval runs: `pip install -e` its package, or add its "
+    "folder to PYTHONPATH"
+)
+
+
 def is_outside_agent(algorithm: str) -> bool:
     """An ``algorithm`` of the form ``package.module:Factory`` names an outside agent."""
     return ":" in algorithm
@@ -218,7 +224,7 @@ def load_outside_agent(algorithm: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def _check_agent(source: str, path: str, value: Any) -> AgentSpec:
+def _check_agent(source: str, path: str, value: Any, import_agents: bool = True) -> AgentSpec:
     value = _check_keys(source, path, value, AGENT_KEYS, required=("algorithm",))
     algorithm, config = value["algorithm"], value.get("config", {}) or {}
     if not isinstance(algorithm, str):
@@ -226,12 +232,15 @@ def _check_agent(source: str, path: str, value: Any) -> AgentSpec:
     if not isinstance(config, dict):
         _fail(source, f"{path}.config", f"must be a mapping of config fields, got {config!r}")
     if is_outside_agent(algorithm):
-        try:
-            load_outside_agent(algorithm)
-        except (ImportError, AttributeError) as error:
-            _fail(
-                source, f"{path}.algorithm", f"cannot import outside agent {algorithm!r}: {error}"
-            )
+        if import_agents:
+            try:
+                load_outside_agent(algorithm)
+            except (ImportError, AttributeError) as error:
+                _fail(
+                    source,
+                    f"{path}.algorithm",
+                    f"cannot import outside agent {algorithm!r}: {error}; {IMPORT_HINT}",
+                )
         return AgentSpec(algorithm, dict(config))
     if algorithm not in ALGORITHMS:
         allowed = [*ALGORITHMS, "package.module:Factory"]
@@ -374,10 +383,11 @@ def _check_grid(
     return grid
 
 
-def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
+def parse(raw: Any, source: str, scale: str | None = None, import_agents: bool = True) -> Protocol:
     """Validate a protocol mapping (from ``source``), applying the named ``scale`` first.
 
-    Every scale is validated, used or not, so a typo in one is found at once.
+    Every scale is validated, used or not, so a typo in one is found at once. Without
+    ``import_agents`` an outside agent's module is not imported (to read results only).
     """
     raw = _check_keys(source, "", raw, TOP_KEYS, REQUIRED_KEYS)
     scales = raw.get("scales", {}) or {}
@@ -385,28 +395,29 @@ def parse(raw: Any, source: str, scale: str | None = None) -> Protocol:
         _fail(source, "scales", "must map scale names to mappings of overrides")
     if scale is None:
         for other in scales:  # a typo in any scale is an error now, not when it is used
-            _check_scale(raw, source, other)
-        return _parse_resolved(raw, source)
+            _check_scale(raw, source, other, import_agents)
+        return _parse_resolved(raw, source, import_agents)
     if scale not in scales:
         _fail(source, "scales", f"unknown scale {scale!r}; this protocol has {list(scales)}")
-    _parse_resolved(raw, source)  # a mistake in the file itself is named as such, not by scale
-    return _check_scale(raw, source, scale)
+    # a mistake in the file itself is named as such, not by the scale
+    _parse_resolved(raw, source, import_agents)
+    return _check_scale(raw, source, scale, import_agents)
 
 
-def _check_scale(raw: dict, source: str, scale: str) -> Protocol:
+def _check_scale(raw: dict, source: str, scale: str, import_agents: bool) -> Protocol:
     """The protocol with ``scales[scale]`` merged in; errors say they come from that scale."""
     overrides = raw["scales"][scale]
     if "scales" in overrides or "name" in overrides:
         _fail(source, f"scales.{scale}", "may not override name or scales")
     try:
         merged = _check_keys(source, "", _deep_merge(raw, overrides), TOP_KEYS, REQUIRED_KEYS)
-        return _parse_resolved(merged, source)
+        return _parse_resolved(merged, source, import_agents)
     except ProtocolError as error:
         detail = str(error).removeprefix(f"{source}: ")
         raise ProtocolError(f"{source}: scales.{scale} applied: {detail}") from None
 
 
-def _parse_resolved(raw: dict, source: str) -> Protocol:
+def _parse_resolved(raw: dict, source: str, import_agents: bool = True) -> Protocol:
     """Validate a protocol mapping whose scale, if any, is already merged in."""
     name = raw["name"]
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
@@ -421,7 +432,7 @@ def _parse_resolved(raw: dict, source: str) -> Protocol:
     for label, agent in raw["agents"].items():
         if not isinstance(label, str) or not NAME_PATTERN.match(label):
             _fail(source, f"agents.{label}", "agent labels must match [a-z0-9-]+")
-        agents[label] = _check_agent(source, f"agents.{label}", agent)
+        agents[label] = _check_agent(source, f"agents.{label}", agent, import_agents)
         _check_action_kind(source, label, agents[label].algorithm, env_id, action_space)
     resolved = {k: v for k, v in raw.items() if k != "scales"}
     budget = _check_budget(source, raw["budget"])
@@ -477,3 +488,20 @@ def load(name_or_path: str, scale: str | None = None) -> Protocol:
     except yaml.YAMLError as error:
         raise ProtocolError(f"{path}: not valid YAML: {str(error).splitlines()[0]}") from error
     return parse(raw, str(path), scale)
+
+
+def load_results_protocol(folder: Path) -> Protocol:
+    """The resolved protocol of a results folder ``OUT/<protocol>``, to read its results.
+
+    Its outside agents are not imported: plotting and reporting an outside agent's results
+    need its files only, not its code.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such results folder")
+    path = folder / "protocol.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{folder}: not a results folder (no protocol.yaml); pass DIR/<protocol>"
+        )
+    return parse(yaml.safe_load(path.read_text()), str(path), import_agents=False)

@@ -117,7 +117,9 @@ class IterationLog:
         if not rows:
             return None
         text = io.StringIO()
-        writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
+        columns = list(dict.fromkeys(key for row in rows for key in row))  # an outside
+        # agent's update() may return a key first in a later row: its column is blank before
+        writer = csv.DictWriter(text, fieldnames=columns, restval="", lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
         return text.getvalue()

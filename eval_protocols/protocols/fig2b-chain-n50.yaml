@@ -1,4 +1,5 @@
-# Figure 2b, Chain MDP with 50 states: GE, NoisyNet, DQN and Bootstrapped DQN; the paper's claim:
+# Figure 2b, Chain MDP with 50 states: the paper's GE, the package's GE, NoisyNet, DQN and
+# Bootstrapped DQN; the paper's claim:
 # N=10 all solve; N=50 DQN makes no progress and GE converges faster than NoisyNet;
 # N=100 DQN and NoisyNet are stuck while GE makes progress.
 # Full budget: 30 iterations of 20 episodes (600 episodes; a prototype GE solved within 283),
@@ -7,7 +8,8 @@ name: fig2b-chain-n50
 description: Figure 2b, Chain MDP with 50 states
 env: {id: ChainMDP-v0, kwargs: {n: 50}}
 agents:
-  ge: {algorithm: ge-paper}  # the paper's Algorithm 2 exactly: flat prior, sigma 0.1, theta drawn each step
+  ge-paper: {algorithm: ge-paper}  # the paper's Algorithm 2: flat prior, sigma 0.1, theta drawn each step
+  ge: {algorithm: ge}  # the package's GE: Gaussian priors, the noise held 10 steps
   noisynet: {algorithm: noisynet}
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
   bdqn: {algorithm: bdqn}

@@ -5,7 +5,7 @@ name: fig2d-visits-n128
 description: Figure 2d, state visits in the first 10 episodes, Chain MDP with 128 states
 env: {id: ChainMDP-v0, kwargs: {n: 128}}
 agents:
-  ge: {algorithm: ge-paper}  # the paper's Algorithm 2 exactly: flat prior, sigma 0.1, theta drawn each step
+  ge-paper: {algorithm: ge-paper}  # the paper's Algorithm 2: flat prior, sigma 0.1, theta drawn each step
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
 seeds: 5
 budget: {iterations: 1, episodes_per_iteration: 10}

@@ -1,5 +1,7 @@
 """The demo protocol shows what the README says it shows."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -15,6 +17,8 @@ def test_the_demo_shows_ge_solving_the_100_state_chain_where_dqn_does_not(tmp_pa
     statuses = run_protocol(protocol, tmp_path, progress=False)
     assert set(statuses.values()) == {"done"} and len(statuses) == 8
     results = load_results(tmp_path / protocol.name)
+    summaries = (tmp_path / protocol.name).glob("runs/*/seed-*.json")
+    assert not any(json.loads(p.read_text())["initial_greedy_reaches"] for p in summaries)
     train = results[results["phase"] == "train"]
     final = {}
     for agent, rows in train.groupby("agent"):
@@ -22,9 +26,9 @@ def test_the_demo_shows_ge_solving_the_100_state_chain_where_dqn_does_not(tmp_pa
             run.sort_values("episode")["metric"].to_numpy() for _, run in rows.groupby("seed")
         ]
         final[agent] = final_scores(np.stack(per_seed), protocol.metrics.window)
-    # Measured: GE 10.25, 10.25, 11.0, 10.9 on the machine this was written on, 10.25, 9.95,
-    # 10.15, 10.9 on an AVX2 AMD EPYC (its kernels' bits differ); DQN 0.108 on every seed of
-    # both. Optimal is 11; the far end pays 1 a step, and epsilon-greedy DQN never finds it.
+    # Measured on seeds 0, 1, 3, 4 (seed 2 starts lucky) on an AVX2 AMD EPYC: GE 11.0, 9.7,
+    # 10.35, 11.0; DQN 0.027, 0.108, 0.108, 0.108. Optimal is 11; the far end pays 1 a step,
+    # and epsilon-greedy DQN never finds it.
     assert (final["ge"] > 9).all() and (final["dqn"] < 1).all(), final
     evals = results[results["phase"] == "eval"]
     last = evals[evals["iteration"] == evals["iteration"].max()]

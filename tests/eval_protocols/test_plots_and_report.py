@@ -50,8 +50,14 @@ def test_curves_draw_one_line_and_one_band_per_agent_with_the_papers_axes(chain_
                 "eval": "greedy eval return\n(mean over eval episodes, 1 per iteration)",
             }[phase]
         )
-        assert [line.get_label() for line in ax.get_lines()] == ["bdqn", "dqn", "ge", "noisynet"]
-        assert len(bands(ax)) == 4
+        assert [line.get_label() for line in ax.get_lines()] == [
+            "bdqn",
+            "dqn",
+            "ge",
+            "ge-paper",
+            "noisynet",
+        ]
+        assert len(bands(ax)) == 5
         ax.figure.clf()
 
 
@@ -104,7 +110,7 @@ def test_report_has_a_row_per_agent_and_lists_lucky_starts_apart(chain_results, 
     text = capsys.readouterr().out
     assert text.startswith("# fig2b-chain-n50")
     assert "| agent | runs | final windowed metric, mean [95% CI] | IQM [95% CI]" in text
-    for agent in ("bdqn", "dqn", "ge", "noisynet"):
+    for agent in ("bdqn", "dqn", "ge", "ge-paper", "noisynet"):
         assert f"| {agent} |" in text
 
 
@@ -128,7 +134,7 @@ def test_report_covers_all_runs_first_then_the_runs_without_a_lucky_start(
         path.write_text(json.dumps(summary))
     assert main(["report", str(folder)]) == 0
     text = capsys.readouterr().out
-    assert "All finished runs (8)" in text and "Without the lucky starts (7 runs)" in text
+    assert "All finished runs (10)" in text and "Without the lucky starts (9 runs)" in text
     frame = load_results(folder)
     train = frame[(frame["phase"] == "train") & (frame["agent"] == "ge")]
     finals = {

@@ -6,7 +6,6 @@ import yaml
 
 from eval_protocols import spec
 from eval_protocols.cli import main
-from eval_protocols.seeds import run_seeds
 from tests.eval_protocols.protocol_helpers import TINY, tiny_protocol
 
 
@@ -222,23 +221,6 @@ def test_list_prints_one_line_per_builtin_protocol(capsys):
     assert main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == spec.builtin_names()
-
-
-def test_seed_schedule_is_the_documented_derivation():
-    import hashlib
-
-    import numpy as np
-
-    def h(text):
-        return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big")
-
-    expected = np.random.SeedSequence([3, h("p"), h("ge"), h("rho=-1.0")]).generate_state(
-        3, np.uint32
-    )
-    assert run_seeds("p", "ge", "rho=-1.0", 3) == tuple(int(x) for x in expected)
-    assert (
-        run_seeds("p", "ge", "", 3) != run_seeds("p", "dqn", "", 3) != run_seeds("p", "ge", "", 4)
-    )
 
 
 def test_a_mistake_in_the_file_itself_is_not_blamed_on_the_scale_applied(write_protocol, capsys):
