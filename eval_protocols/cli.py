@@ -3,8 +3,9 @@
     ge-eval list
     ge-eval run PROTOCOL [PROTOCOL ...] [--scale quick] [--out DIR] [--jobs K]
                 [--executor local|ray] [--address ADDR]
-    ge-eval plot DIR/<protocol>
-    ge-eval report DIR/<protocol>
+    ge-eval plot DIR/<protocol> [--reference NAME]
+    ge-eval report DIR/<protocol> [--reference NAME]
+    ge-eval reference DIR/<protocol> [--out OUT]
 
 A bad protocol or argument exits with status 2 and one line naming the problem; a sweep in
 which some run failed exits with status 1 after finishing the others. Several protocols in one
@@ -39,7 +40,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> Parser:
-    """The ``ge-eval`` argument parser and its four commands."""
+    """The ``ge-eval`` argument parser and its commands."""
     parser = Parser(
         prog="ge-eval", description="The standard evaluation protocol of ge-exploration."
     )
@@ -104,6 +105,23 @@ def build_parser() -> Parser:
     ):
         command = commands.add_parser(name, help=text)
         command.add_argument("folder", type=Path, help="a results folder DIR/<protocol>")
+        command.add_argument(
+            "--reference",
+            metavar="NAME",
+            default=None,
+            help="put the reference runs of NAME beside the folder's: a built-in protocol "
+            "whose reference results ship with the package, or a folder from ge-eval reference",
+        )
+    reference = commands.add_parser(
+        "reference", help="write a compact reference file per agent of a results folder"
+    )
+    reference.add_argument("folder", type=Path, help="a results folder DIR/<protocol>")
+    reference.add_argument(
+        "--out",
+        type=Path,
+        default=Path("reference"),
+        help="writes OUT/<protocol>/<agent>.json.gz (default reference)",
+    )
     return parser
 
 
@@ -207,15 +225,26 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         protocol = load_results_protocol(args.folder)
         check_one_schedule(args.folder)
+        if args.command == "reference":
+            from eval_protocols.reference import write_reference
+
+            for path in write_reference(args.folder, protocol, args.out):
+                print(path)
+            return 0
+        reference = None
+        if args.reference is not None:
+            from eval_protocols.reference import load_reference
+
+            reference = load_reference(args.reference)
         if args.command == "plot":
             from eval_protocols.plots import plot_folder
 
-            for path in plot_folder(args.folder, protocol):
+            for path in plot_folder(args.folder, protocol, reference):
                 print(path)
             return 0
         from eval_protocols.report import report
 
-        print(report(args.folder, protocol), end="")
+        print(report(args.folder, protocol, reference), end="")
         return 0
     except KeyboardInterrupt:  # before any run started
         print("ge-eval: interrupted", file=sys.stderr)

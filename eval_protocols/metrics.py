@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import os
-import warnings
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.stats
 
 # A run "solves" a task when its windowed metric reaches this (10 for the chain; Gymnasium's
 # reward thresholds, in the paper's metric, for the sparse tasks).
@@ -142,20 +142,62 @@ def _seeded_global_rng(seed: int) -> Iterator[None]:
         np.random.set_state(saved)
 
 
-def _rliable_estimates(scores, func, reps: int, seed: int):
-    """Rliable's stratified bootstrap, reproducible."""
-    from rliable import library as rly
+def _resampled(matrices: Sequence[np.ndarray], reps: int) -> list[np.ndarray]:
+    """Stratified bootstrap resamples of (runs x tasks) matrices, (reps, runs, tasks), as rliable.
 
-    with _seeded_global_rng(seed), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        state = np.random.RandomState(seed)
-        return rly.get_interval_estimates(scores, func, reps=reps, random_state=state)
+    Drawn as rliable draws them: for each resample in turn, each matrix's run indices per task
+    from numpy's global RNG (``StratifiedBootstrap.update_indices``).
+    """
+    indices = [[] for _ in matrices]
+    for _ in range(reps):
+        for drawn, matrix in zip(indices, matrices, strict=True):
+            drawn.append(np.random.choice(matrix.shape[0], matrix.shape, replace=True))
+    return [
+        matrix[np.stack(drawn), np.arange(matrix.shape[1])]
+        for drawn, matrix in zip(indices, matrices, strict=True)
+    ]
+
+
+def _percentile_interval(values: np.ndarray) -> np.ndarray:
+    """The 95% percentile interval of bootstrap ``values`` (reps, k): shape (2, k), as arch's."""
+    return np.array([np.percentile(values[:, i], [2.5, 97.5]) for i in range(values.shape[1])]).T
+
+
+def _aggregates(x: np.ndarray) -> np.ndarray:
+    """IQM, mean, median and optimality gap (gamma 1), as rliable: (..., runs, tasks) -> (..., 4).
+
+    Computed as rliable's ``aggregate_*`` functions compute them, for a stack of matrices.
+    """
+    flat = x.reshape(*x.shape[:-2], -1)
+    task_means = x.mean(axis=-2)
+    return np.stack(
+        [
+            scipy.stats.trim_mean(flat, proportiontocut=0.25, axis=-1),
+            task_means.mean(axis=-1),
+            np.median(task_means, axis=-1),
+            1.0 - np.minimum(flat, 1.0).mean(axis=-1),
+        ],
+        axis=-1,
+    )
+
+
+def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y), as rliable: (..., runs_x, tasks) and (..., runs_y, tasks) -> (...).
+
+    Per task the Mann-Whitney U over the runs (ties count a half), averaged over the tasks.
+    """
+    pairs = x[..., :, None, :] - y[..., None, :, :]
+    per_task = (pairs > 0).mean(axis=(-3, -2)) + 0.5 * (pairs == 0).mean(axis=(-3, -2))
+    return per_task.mean(axis=-1)
 
 
 def aggregate_scores(
     score_matrices: Mapping[str, np.ndarray], reps: int = 2000, seed: int = 0
 ) -> dict[str, dict[str, tuple[float, float, float]]]:
-    """IQM, mean, median and optimality gap with stratified bootstrap 95% CIs (rliable).
+    """IQM, mean, median and optimality gap with stratified bootstrap 95% CIs, as rliable.
+
+    The statistics, resamples and percentile intervals of rliable's ``get_interval_estimates``
+    (the same numbers for the same seed), computed over all resamples at once.
 
     Args:
         score_matrices: {agent: matrix of size (num_runs x num_tasks)}. Normalize scores
@@ -167,37 +209,28 @@ def aggregate_scores(
     Returns:
         {agent: {"iqm" | "mean" | "median" | "optimality_gap": (point, low, high)}}.
     """
-    from rliable import metrics
-
-    def aggregates(x: np.ndarray) -> np.ndarray:
-        return np.array(
-            [
-                metrics.aggregate_iqm(x),
-                metrics.aggregate_mean(x),
-                metrics.aggregate_median(x),
-                metrics.aggregate_optimality_gap(x, 1.0),
-            ]
-        )
-
-    points, intervals = _rliable_estimates(dict(score_matrices), aggregates, reps, seed)
     names = ("iqm", "mean", "median", "optimality_gap")
-    return {
-        agent: {
-            name: (
-                float(points[agent][k]),
-                float(intervals[agent][0, k]),
-                float(intervals[agent][1, k]),
-            )
-            for k, name in enumerate(names)
-        }
-        for agent in score_matrices
-    }
+    results = {}
+    with _seeded_global_rng(seed):
+        for agent, matrix in score_matrices.items():
+            matrix = np.asarray(matrix, dtype=np.float64)
+            point = _aggregates(matrix)
+            (resamples,) = _resampled([matrix], reps)
+            interval = _percentile_interval(_aggregates(resamples))
+            results[agent] = {
+                name: (float(point[k]), float(interval[0, k]), float(interval[1, k]))
+                for k, name in enumerate(names)
+            }
+    return results
 
 
 def probability_of_improvement(
     x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
 ) -> tuple[float, float, float]:
-    """P(X > Y) of agent X over agent Y with a stratified bootstrap 95% CI (rliable).
+    """P(X > Y) of agent X over agent Y with a stratified bootstrap 95% CI, as rliable.
+
+    X and Y are resampled independently (rliable's ``StratifiedIndependentBootstrap``), with
+    its statistic, resamples and percentile interval for the same seed.
 
     Args:
         x: agent X's score matrix of size (num_runs x num_tasks).
@@ -208,19 +241,21 @@ def probability_of_improvement(
     Returns:
         (point, low, high).
     """
-    from rliable import metrics
-
-    points, intervals = _rliable_estimates(
-        {"pair": (x, y)}, metrics.probability_of_improvement, reps, seed
-    )
-    low, high = np.ravel(intervals["pair"])
-    return float(np.ravel(points["pair"])[0]), float(low), float(high)
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    with _seeded_global_rng(seed):
+        resampled_x, resampled_y = _resampled([x, y], reps)
+    values = _improvement(resampled_x, resampled_y)[:, None]
+    low, high = _percentile_interval(values)[:, 0]
+    return float(_improvement(x, y)), float(low), float(high)
 
 
 def performance_profiles(
     score_matrices: Mapping[str, np.ndarray], taus: np.ndarray, reps: int = 2000, seed: int = 0
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Score distributions with stratified bootstrap 95% CIs (rliable's performance profiles).
+    """Score distributions with stratified bootstrap 95% CIs, as rliable's performance profiles.
+
+    rliable's ``create_performance_profile`` (run score distributions, percentile intervals),
+    the same numbers for the same seed, computed over all resamples at once.
 
     Args:
         score_matrices: {agent: matrix of size (num_runs x num_tasks)}.
@@ -232,12 +267,24 @@ def performance_profiles(
         ({agent: shape (K,), the fraction of runs (of all tasks) scoring above each tau},
         {agent: shape (2, K), the lower and upper bounds of its 95% CI}).
     """
-    from rliable import library as rly
-
+    taus = np.asarray(taus, dtype=np.float64)
+    profiles, intervals = {}, {}
     with _seeded_global_rng(seed):
-        return rly.create_performance_profile(
-            dict(score_matrices), np.asarray(taus, dtype=np.float64), reps=reps
-        )
+        for agent, matrix in score_matrices.items():
+            matrix = np.asarray(matrix, dtype=np.float64)
+            (resamples,) = _resampled([matrix], reps)
+            profiles[agent] = _score_distribution(matrix, taus)
+            intervals[agent] = _percentile_interval(_score_distribution(resamples, taus))
+    return profiles, intervals
+
+
+def _score_distribution(x: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The score distribution, as rliable: (..., runs, tasks) -> (..., K).
+
+    The fraction of the runs (of all tasks) scoring above each of the K taus.
+    """
+    flat = x.reshape(*x.shape[:-2], -1)
+    return (flat[..., None, :] > taus[:, None]).mean(axis=-1)
 
 
 # Min-max bounds of the paper's metric per task for ``score_matrices(..., normalize=True)``:

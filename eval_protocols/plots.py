@@ -432,20 +432,32 @@ def save(fig, path: Path) -> list[Path]:
     return paths
 
 
-def plot_folder(folder: Path, protocol) -> list[Path]:
-    """Write every figure of a results folder beside it; return the files written."""
+def plot_folder(folder: Path, protocol, reference=None) -> list[Path]:
+    """Write every figure of a results folder beside it; return the files written.
+
+    With ``reference`` (``eval_protocols.reference.Reference``) its agents are drawn beside
+    the folder's own, and the figures are named ``<figure>-vs-<reference name>``.
+    """
+    suffix = "" if reference is None else f"-vs-{Path(reference.name).name}"
     written = []
-    for name, fig in folder_figures(folder, protocol).items():
-        written += save(fig, Path(folder) / name)
+    for name, fig in folder_figures(folder, protocol, reference).items():
+        written += save(fig, Path(folder) / f"{name}{suffix}")
     return written
 
 
-def folder_figures(folder: Path, protocol) -> dict[str, plt.Figure]:
-    """Every figure of a results folder, by file name (without suffix), one palette for all."""
+def folder_figures(folder: Path, protocol, reference=None) -> dict[str, plt.Figure]:
+    """Every figure of a results folder, by file name (without suffix), one palette for all.
+
+    With ``reference``, its agents join the curves and the aggregate figures.
+    """
+    from eval_protocols.reference import beside, check_comparable
     from eval_protocols.results import load_results, load_sidecars
 
     sns.set_theme(style="whitegrid")
     frame = load_results(folder)
+    if reference is not None:
+        check_comparable(protocol, reference)
+        frame, _, _ = beside(frame, {}, reference)
     colours = palette(frame["agent"].unique())
     figures = {"curves": curves_figure(frame, protocol, colours)}
     visits = load_sidecars(folder, "visits")

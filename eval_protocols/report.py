@@ -7,6 +7,7 @@ already solves the chain (lucky starts).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -21,14 +22,8 @@ from eval_protocols.metrics import (
     probability_of_improvement,
     score_matrices,
 )
-from eval_protocols.results import load_results
-
-
-def _summaries(folder: Path) -> dict[tuple[str, int], dict]:
-    return {
-        (path.parent.name, int(path.stem.removeprefix("seed-"))): json.loads(path.read_text())
-        for path in Path(folder).glob("runs/*/seed-*.json")
-    }
+from eval_protocols.reference import Reference, beside, check_comparable
+from eval_protocols.results import load_results, load_summaries
 
 
 def _final_greedy(evals: pd.DataFrame) -> str:
@@ -73,18 +68,22 @@ def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
     return lines
 
 
-def _improvement_lines(train: pd.DataFrame, protocol) -> list[str]:
-    """P(X > Y) with a 95% CI for each agent X whose label is Y's plus ``-categorical``.
+def _improvement_lines(train: pd.DataFrame, protocol, shipped: Sequence[str] = ()) -> list[str]:
+    """P(X > Y) with a 95% CI on the final windowed metric, for each pair of interest.
 
-    The categorical question of the paper's conclusion: does relaxing GE's Gaussian return to a
-    categorical one help? (``ge-categorical`` over ``ge``, on the final windowed metric.)
+    Each agent X over the agent whose label is X's less ``-categorical`` (the categorical
+    question of the paper's conclusion: does relaxing GE's Gaussian return to a categorical one
+    help?), and each of the folder's own agents over each ``shipped`` reference agent.
     """
     matrices = score_matrices([train], protocol.metrics.window)
+    pairs = [
+        (label, label.removesuffix("-categorical"))
+        for label in sorted(matrices)
+        if label.endswith("-categorical") and label.removesuffix("-categorical") in matrices
+    ]
+    pairs += [(own, ref) for own in sorted(set(matrices) - set(shipped)) for ref in shipped]
     lines = []
-    for label in sorted(matrices):
-        base = label.removesuffix("-categorical")
-        if base == label or base not in matrices:
-            continue
+    for label, base in pairs:
         x, y = matrices[label], matrices[base]
         point, low, high = probability_of_improvement(x, y)  # every pair of runs, any counts
         runs = f"{len(x)} runs each" if len(x) == len(y) else f"{len(x)} and {len(y)} runs"
@@ -110,11 +109,13 @@ def _tuning_lines(folder: Path, protocol) -> list[str]:
     ]
 
 
-def report(folder: Path, protocol) -> str:
-    """The markdown report of a results folder."""
-    frame = load_results(folder)
+def report(folder: Path, protocol, reference: Reference | None = None) -> str:
+    """The markdown report of a results folder, with ``reference``'s agents beside its own."""
+    frame, summaries, shipped = load_results(folder), load_summaries(folder), []
+    if reference is not None:
+        check_comparable(protocol, reference)
+        frame, summaries, shipped = beside(frame, summaries, reference)
     train = frame[frame["phase"] == "train"]
-    summaries = _summaries(folder)
     lucky = {key for key, s in summaries.items() if s.get("initial_greedy_reaches")}
     on_chain = protocol.env_id.endswith("ChainMDP-v0")  # the only task with a lucky-start check
     unchecked = {
@@ -139,6 +140,12 @@ def report(folder: Path, protocol) -> str:
         ),
         "",
     ]
+    if shipped:
+        lines += [
+            f"Beside this folder's runs: the reference runs of `{reference.name}` "
+            f"({', '.join(shipped)}), the same task, budget, window, seeds and seed schedule.",
+            "",
+        ]
     lines += _tuning_lines(folder, protocol)
     counts = {}
     for agent, rows in train.groupby("agent"):
@@ -175,7 +182,7 @@ def report(folder: Path, protocol) -> str:
             "",
             *(_table(plain, protocol, {}) if covered else ["(none)"]),
         ]
-    lines += _improvement_lines(train, protocol)
+    lines += _improvement_lines(train, protocol, shipped)
     if failed:
         lines += [
             "",

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ __all__ = [
     "RESULT_COLUMNS",
     "csv_text",
     "load_results",
+    "load_summaries",
     "results_text",
     "run_dir",
     "write_results",
@@ -80,6 +82,14 @@ def load_results(folder: Path) -> pd.DataFrame:
         raise FileNotFoundError(f"{folder}: no result files under runs/*/seed-*.csv")
     frame = pd.concat([pd.read_csv(p) for p in paths], ignore_index=True)
     return frame[list(RESULT_COLUMNS)]
+
+
+def load_summaries(folder: Path) -> dict[tuple[str, int], dict]:
+    """(label, seed) -> the run's summary ``seed-<s>.json``, for every run of a results folder."""
+    return {
+        (path.parent.name, int(path.stem.removeprefix("seed-"))): json.loads(path.read_text())
+        for path in Path(folder).glob("runs/*/seed-*[0-9].json")
+    }
 
 
 def load_sidecars(folder: Path, kind: str) -> pd.DataFrame:

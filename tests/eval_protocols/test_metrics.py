@@ -9,6 +9,7 @@ from eval_protocols.metrics import (
     final_scores,
     mean_with_ci,
     per_iteration_mean,
+    performance_profiles,
     probability_of_improvement,
     state_visit_frequency,
     visit_trajectories,
@@ -96,6 +97,20 @@ def test_aggregates_agree_with_rliable_on_the_exported_matrix():
     assert point == pytest.approx(direct) and low <= point <= high
 
 
+@pytest.mark.parametrize("runs_y", [5, 3])
+def test_probability_of_improvement_is_rliables_for_the_same_seed(runs_y):
+    rng = np.random.default_rng(2)
+    x, y = rng.uniform(size=(5, 2)), rng.uniform(size=(runs_y, 2)) * 0.8
+    x[0, 0] = y[0, 0]  # a tie counts a half
+    ours = probability_of_improvement(x, y, reps=300, seed=4)
+    np.random.seed(4)  # rliable resamples with numpy's global RNG
+    points, intervals = rly.get_interval_estimates(
+        {"pair": (x, y)}, rly_metrics.probability_of_improvement, reps=300
+    )
+    expected = (float(np.ravel(points["pair"])[0]), *np.ravel(intervals["pair"]))
+    assert ours == pytest.approx(expected, abs=1e-12)
+
+
 def test_score_matrices_export_runs_by_tasks():
     import pandas as pd
 
@@ -138,3 +153,15 @@ def test_the_reports_probability_of_improvement_counts_every_pair_when_runs_diff
     # 5 of the 6 (ge-categorical, ge) pairs of runs improve: 1 > 0.5, 2 > both, 3 > both
     assert line.startswith("P(ge-categorical > ge) on the final windowed metric: 0.833 [")
     assert line.endswith("(95% CI, 3 and 2 runs)")
+
+
+def test_performance_profiles_are_rliables_for_the_same_seed():
+    rng = np.random.default_rng(5)
+    matrices = {"ge": rng.uniform(size=(4, 2)), "dqn": rng.uniform(size=(6, 2)) * 0.7}
+    taus = np.linspace(0.0, 1.0, 11)
+    ours, our_cis = performance_profiles(matrices, taus, reps=200, seed=6)
+    np.random.seed(6)
+    theirs, their_cis = rly.create_performance_profile(matrices, taus, reps=200)
+    for agent in matrices:
+        np.testing.assert_allclose(ours[agent], theirs[agent])
+        np.testing.assert_allclose(our_cis[agent], their_cis[agent])

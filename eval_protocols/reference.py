@@ -1,0 +1,232 @@
+"""Reference results: one compact file per agent of a results folder, shipped for built-ins.
+
+``ge-eval reference DIR/<protocol>`` writes ``<out>/<protocol>/<label>.json.gz`` per agent label:
+what the report, the plots and the aggregate scores read of that agent's runs, and no more.
+
+- ``task``, ``budget``, ``window``, ``seeds``, ``seed_schedule``: what the runs ran under, which
+  a comparison must match;
+- ``runs``: per seed, its summary (algorithm, the config as it ran, the derived seeds,
+  ``initial_greedy_reaches``, wall time, library versions) and its episodes as columns: each
+  training episode's metric and env steps (episode ``e`` of iteration
+  ``e // episodes_per_iteration``), and each greedy episode's training-episode number, metric
+  and env steps.
+
+Return and length are left out: every figure and table reads the paper's metric. A file of a
+600-episode Figure 2 agent, 5 seeds, is a few kB.
+
+``ge-eval report DIR --reference NAME`` and ``ge-eval plot DIR --reference NAME`` put the agents
+of ``NAME`` (a built-in protocol whose reference files ship with the package, or a folder of
+such files) beside the folder's own, after checking that both ran the same experiment.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from eval_protocols.results import RESULT_COLUMNS, load_results, load_summaries
+from eval_protocols.seeds import SCHEDULE_VERSION, schedule_versions, task_key
+from ge_agents.training import write_atomic
+
+REFERENCE_FORMAT = 1
+SUFFIX = ".json.gz"
+EXPERIMENT_KEYS = ("task", "budget", "window", "seeds", "seed_schedule")
+"""What two sets of runs must share to be compared (``experiment``)."""
+SUMMARY_FIELDS = (
+    "algorithm",
+    "resolved_config",
+    "env_seed",
+    "eval_env_seed",
+    "agent_seed",
+    "initial_greedy_reaches",
+    "wall_s",
+    "versions",
+)
+
+
+def experiment(protocol) -> dict[str, Any]:
+    """What two sets of runs must share to be compared: task, budget, window, seeds, schedule."""
+    budget = protocol.budget
+    return {
+        "task": json.loads(task_key(protocol.env_id, protocol.env_kwargs)),
+        "budget": {
+            "iterations": budget.iterations,
+            "episodes_per_iteration": budget.episodes_per_iteration,
+            "eval_episodes": budget.eval_episodes,
+        },
+        "window": protocol.metrics.window,
+        "seeds": list(protocol.seeds),
+        "seed_schedule": SCHEDULE_VERSION,
+    }
+
+
+def _run_record(rows: pd.DataFrame, summary: dict) -> dict[str, Any]:
+    train = rows[rows["phase"] == "train"].sort_values("episode")
+    evals = rows[rows["phase"] == "eval"]
+    return {
+        "seed": int(rows["seed"].iloc[0]),
+        "summary": {key: summary.get(key) for key in SUMMARY_FIELDS},
+        "train": {
+            "metric": train["metric"].tolist(),
+            "env_steps": train["env_steps"].astype(int).tolist(),
+        },
+        "eval": {
+            "episode": evals["episode"].astype(int).tolist(),
+            "metric": evals["metric"].tolist(),
+            "env_steps": evals["env_steps"].astype(int).tolist(),
+        },
+    }
+
+
+def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
+    """Write a reference file per agent label of results folder ``folder``; the paths.
+
+    Every run must be finished (a result CSV and a summary per seed), so that a reference
+    never stands for fewer runs than it says.
+    """
+    frame, summaries = load_results(folder), load_summaries(folder)
+    if set(schedule_versions(folder)) != {SCHEDULE_VERSION}:
+        raise ValueError(f"{folder}: its runs are not of seed schedule {SCHEDULE_VERSION}")
+    written = []
+    for label, rows in frame.groupby("agent", sort=True):
+        missing = sorted(set(protocol.seeds) - set(rows["seed"]))
+        if missing:
+            raise ValueError(f"{folder}: agent {label!r} has no finished run of seeds {missing}")
+        runs = [
+            _run_record(run, summaries.get((label, int(seed)), {}))
+            for seed, run in rows.groupby("seed", sort=True)
+        ]
+        record = {
+            "format": REFERENCE_FORMAT,
+            "protocol": protocol.name,
+            "description": protocol.description,
+            "agent": label,
+            "algorithm": rows["algorithm"].iloc[0],
+            **experiment(protocol),
+            "runs": runs,
+        }
+        path = Path(out) / protocol.name / f"{label}{SUFFIX}"
+        data = gzip.compress(json.dumps(record, separators=(",", ":")).encode(), mtime=0)
+        write_atomic(path, lambda f, data=data: f.write(data), mode="wb")
+        written.append(path)
+    return written
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference runs of one protocol: their rows as a results frame, and their summaries."""
+
+    name: str
+    experiment: dict[str, Any]
+    frame: pd.DataFrame
+    summaries: dict[tuple[str, int], dict]
+
+    @property
+    def labels(self) -> list[str]:
+        """The agent labels, sorted."""
+        return sorted(self.frame["agent"].unique())
+
+
+def shipped_names() -> list[str]:
+    """The built-in protocols whose reference files ship with the package."""
+    folder = resources.files("eval_protocols") / "reference"
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.iterdir() if p.is_dir() and any(p.iterdir()))
+
+
+def _reference_folder(name_or_path: str) -> Path:
+    if name_or_path in shipped_names():
+        return Path(str(resources.files("eval_protocols") / "reference" / name_or_path))
+    path = Path(name_or_path)
+    if path.is_dir() and any(path.glob(f"*{SUFFIX}")):
+        return path
+    shipped = ", ".join(shipped_names()) or "none"
+    raise FileNotFoundError(
+        f"--reference {name_or_path}: neither a shipped reference (shipped: {shipped}) "
+        f"nor a folder of reference files (*{SUFFIX}, from ge-eval reference)"
+    )
+
+
+def _rows(record: dict, run: dict) -> pd.DataFrame:
+    """One reference run as results rows (``RESULT_COLUMNS``; return, length, wall_s empty)."""
+    per_iteration = record["budget"]["episodes_per_iteration"]
+    train, evals = run["train"], run["eval"]
+    episodes = list(range(len(train["metric"]))) + evals["episode"]
+    frame = pd.DataFrame(
+        {
+            "episode": episodes,
+            "metric": train["metric"] + evals["metric"],
+            "env_steps": train["env_steps"] + evals["env_steps"],
+            "phase": ["train"] * len(train["metric"]) + ["eval"] * len(evals["metric"]),
+        }
+    )
+    frame["iteration"] = frame["episode"] // per_iteration
+    fields = {
+        "protocol": record["protocol"],
+        "env_id": record["task"]["id"],
+        "agent": record["agent"],
+        "algorithm": record["algorithm"],
+        "seed": run["seed"],
+    }
+    for column in RESULT_COLUMNS:
+        if column not in frame:
+            frame[column] = fields.get(column, float("nan"))
+    return frame[list(RESULT_COLUMNS)]
+
+
+def load_reference(name_or_path: str) -> Reference:
+    """The reference runs of a shipped protocol (by name) or of a folder of reference files."""
+    folder = _reference_folder(name_or_path)
+    frames, summaries, experiments = [], {}, {}
+    for path in sorted(folder.glob(f"*{SUFFIX}")):
+        record = json.loads(gzip.decompress(path.read_bytes()))
+        if record.get("format") != REFERENCE_FORMAT:
+            found = record.get("format")
+            raise ValueError(
+                f"{path}: reference format {found}, this version reads {REFERENCE_FORMAT}"
+            )
+        experiments[path.name] = {key: record[key] for key in EXPERIMENT_KEYS}
+        for run in record["runs"]:
+            frames.append(_rows(record, run))
+            summaries[(record["agent"], run["seed"])] = run["summary"]
+    first, *others = experiments.values()
+    if any(other != first for other in others):
+        raise ValueError(f"{folder}: its reference files ran different experiments")
+    frame = pd.concat(frames, ignore_index=True)
+    return Reference(name_or_path, first, frame, summaries)
+
+
+def check_comparable(protocol, reference: Reference) -> None:
+    """Refuse (``ValueError``, one line) a reference whose experiment differs from ours."""
+    ours = experiment(protocol)
+    for key in EXPERIMENT_KEYS:
+        if ours[key] != reference.experiment[key]:
+            raise ValueError(
+                f"--reference {reference.name}: its {key.replace('_', ' ')} is "
+                f"{_text(reference.experiment[key])}, this folder's {_text(ours[key])}; "
+                "only the same experiment compares"
+            )
+
+
+def _text(value: Any) -> str:
+    return json.dumps(value, separators=(", ", ": "))
+
+
+def beside(frame: pd.DataFrame, summaries: dict, reference: Reference):
+    """A folder's rows and summaries with the reference's added: (frame, summaries, labels).
+
+    A label both have gets ``-ref`` on the reference's side; ``labels`` are the reference's.
+    """
+    ours = set(frame["agent"])
+    rename = {label: f"{label}-ref" if label in ours else label for label in reference.labels}
+    theirs = reference.frame.assign(agent=reference.frame["agent"].map(rename))
+    combined = pd.concat([frame, theirs], ignore_index=True)
+    added = {(rename[label], seed): s for (label, seed), s in reference.summaries.items()}
+    return combined, {**summaries, **added}, sorted(rename.values())

@@ -1,0 +1,87 @@
+"""Reference results: compact files per agent, and a user's study reported beside them."""
+
+import pytest
+import yaml
+
+from eval_protocols import spec
+from eval_protocols.cli import main
+from eval_protocols.reference import check_comparable, load_reference, shipped_names
+from eval_protocols.results import load_results
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS
+
+RUN = ("--scale", "quick", *ONE_PROCESS, "--no-progress")
+
+
+@pytest.fixture(scope="module")
+def built_in(tmp_path_factory):
+    """fig2b-chain-n50 at its quick scale, and its reference files written from the results."""
+    out = tmp_path_factory.mktemp("reference")
+    assert main(["run", "fig2b-chain-n50", "--out", str(out), *RUN]) == 0
+    folder = out / "fig2b-chain-n50"
+    assert main(["reference", str(folder), "--out", str(out / "shipped")]) == 0
+    return folder, out / "shipped" / "fig2b-chain-n50"
+
+
+def study(tmp_path, **changes):
+    """A user's study of the same task as fig2b-chain-n50 quick: its own DQN, as ``mine``."""
+    raw = yaml.safe_load(spec.protocol_path("fig2b-chain-n50").read_text())
+    raw.update(name="my-study", agents={"mine": {"algorithm": "dqn", "config": {"epsilon": 0.3}}})
+    raw["scales"]["quick"].update(changes)
+    path = tmp_path / "my-study.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    assert main(["run", str(path), "--out", str(tmp_path), *RUN]) == 0
+    return tmp_path / "my-study"
+
+
+def test_a_reference_holds_what_the_report_reads_of_each_run(built_in):
+    folder, reference_folder = built_in
+    reference = load_reference(str(reference_folder))
+    assert reference.labels == ["bdqn", "dqn", "ge", "ge-paper", "noisynet"]
+    frame = load_results(folder)
+    for column in ("agent", "seed", "episode", "iteration", "phase", "metric", "env_steps"):
+        theirs = reference.frame.sort_values(["agent", "seed", "phase", "episode"])[column]
+        ours = frame.sort_values(["agent", "seed", "phase", "episode"])[column]
+        assert list(theirs) == list(ours), column
+    assert reference.summaries[("ge", 0)]["resolved_config"]["resample"] == 10
+
+
+def test_a_study_of_the_same_task_reports_beside_the_reference(built_in, tmp_path, capsys):
+    _, reference_folder = built_in
+    folder = study(tmp_path)
+    capsys.readouterr()
+    assert main(["report", str(folder), "--reference", str(reference_folder)]) == 0
+    text = capsys.readouterr().out
+    for label in ("mine", "ge", "ge-paper", "noisynet", "dqn", "bdqn"):
+        assert f"| {label} | 2 of 2 finished" in text
+    assert "the reference runs of" in text and "P(mine > ge-paper)" in text
+    assert "P(mine > bdqn)" in text and "P(ge > " not in text  # ours over theirs only
+    assert main(["plot", str(folder), "--reference", str(reference_folder)]) == 0
+    assert (folder / "curves-vs-fig2b-chain-n50.png").stat().st_size > 1000
+
+
+def test_another_budget_is_refused_with_one_line_naming_it(built_in, tmp_path, capsys):
+    _, reference_folder = built_in
+    folder = study(tmp_path, budget={"iterations": 3, "episodes_per_iteration": 5})
+    capsys.readouterr()
+    for command in ("report", "plot"):
+        assert main([command, str(folder), "--reference", str(reference_folder)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "its budget is" in err, err
+        assert '"iterations": 2' in err and '"iterations": 3' in err
+
+
+def test_a_missing_reference_names_the_shipped_ones(built_in, capsys):
+    folder, _ = built_in
+    assert main(["report", str(folder), "--reference", "no-such-protocol"]) == 2
+    assert "neither a shipped reference" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", shipped_names())
+def test_every_shipped_reference_is_of_its_built_in_protocol(name):
+    reference = load_reference(name)
+    check_comparable(spec.load(name), reference)  # task, budget, window, seeds, schedule
+    protocol = spec.load(name)
+    assert reference.labels == sorted(protocol.agents)
+    runs = reference.frame[reference.frame["phase"] == "train"].groupby(["agent", "seed"])
+    assert runs.ngroups == len(protocol.agents) * len(protocol.seeds)
+    assert (runs.size() == protocol.budget.episodes).all()
