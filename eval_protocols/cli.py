@@ -6,6 +6,7 @@
     ge-eval plot DIR/<protocol> [--reference NAME]
     ge-eval report DIR/<protocol> [--reference NAME]
     ge-eval reference DIR/<protocol> [--out OUT]
+    ge-eval aggregate DIR [DIR ...] [--figure PATH]
 
 A bad protocol or argument exits with status 2 and one line naming the problem; a sweep in
 which some run failed exits with status 1 after finishing the others. Several protocols in one
@@ -112,6 +113,22 @@ def build_parser() -> Parser:
             help="put the reference runs of NAME beside the folder's: a built-in protocol "
             "whose reference results ship with the package, or a folder from ge-eval reference",
         )
+    aggregate = commands.add_parser(
+        "aggregate", help="IQM, mean, median, optimality gap and P(X > Y) over several tasks"
+    )
+    aggregate.add_argument(
+        "folders",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="results folders DIR/<protocol>, or --out folders (each protocol in them a task)",
+    )
+    aggregate.add_argument(
+        "--figure",
+        type=Path,
+        default=Path("aggregate"),
+        help="writes FIGURE.png and FIGURE.pdf (default aggregate)",
+    )
     reference = commands.add_parser(
         "reference", help="write a compact reference file per agent of a results folder"
     )
@@ -220,6 +237,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "run":
             return _run(args, argv)
+        if args.command == "aggregate":
+            from eval_protocols.aggregate import aggregate
+
+            text, written = aggregate(args.folders, args.figure)
+            print(text, end="")
+            for path in written:
+                print(path)
+            return 0
         from eval_protocols.seeds import check_one_schedule
         from eval_protocols.spec import load_results_protocol
 

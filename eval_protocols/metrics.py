@@ -355,7 +355,7 @@ class _Task:
     scores: dict[str, np.ndarray]
 
 
-def _results_folders(path: Path) -> list[Path]:
+def results_folders(path: Path) -> list[Path]:
     """A protocol's results folder, or the protocol folders of an ``--out`` folder, sorted."""
     if (path / "protocol.yaml").is_file() or (path / "runs").is_dir():
         return [path]
@@ -420,7 +420,7 @@ def _tasks(results, window: int | None) -> list[_Task]:
         results = [results]
     items: list = []
     for item in results:
-        items += _results_folders(Path(item)) if isinstance(item, (str, os.PathLike)) else [item]
+        items += results_folders(Path(item)) if isinstance(item, (str, os.PathLike)) else [item]
     return [
         _folder_task(item, window, i) if isinstance(item, Path) else _frame_task(item, window, i)
         for i, item in enumerate(items)
