@@ -230,10 +230,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command == "list":
-            from eval_protocols import spec
+            from eval_protocols.builtins import builtin_descriptions
 
-            for name in spec.builtin_names():
-                print(f"{name:28} {spec.load(name).description}")
+            for name, description in builtin_descriptions().items():
+                print(f"{name:28} {description}")
             return 0
         if args.command == "run":
             return _run(args, argv)

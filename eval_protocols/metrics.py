@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.stats
 
 # A run "solves" a task when its windowed metric reaches this (10 for the chain; Gymnasium's
 # reward thresholds, in the paper's metric, for the sparse tasks).
@@ -163,6 +162,18 @@ def _percentile_interval(values: np.ndarray) -> np.ndarray:
     return np.array([np.percentile(values[:, i], [2.5, 97.5]) for i in range(values.shape[1])]).T
 
 
+def _interquartile_mean(x: np.ndarray) -> np.ndarray:
+    """The mean of the middle half of the last axis: rliable's IQM.
+
+    Computed as ``scipy.stats.trim_mean(x, 0.25)`` computes it, without importing scipy (its
+    import alone cost ``ge-eval report`` a second).
+    """
+    count = x.shape[-1]
+    low = int(0.25 * count)
+    middle = np.partition(x, (low, count - low - 1), axis=-1)[..., low : count - low]
+    return middle.mean(axis=-1)
+
+
 def _aggregates(x: np.ndarray) -> np.ndarray:
     """IQM, mean, median and optimality gap (gamma 1), as rliable: (..., runs, tasks) -> (..., 4).
 
@@ -172,7 +183,7 @@ def _aggregates(x: np.ndarray) -> np.ndarray:
     task_means = x.mean(axis=-2)
     return np.stack(
         [
-            scipy.stats.trim_mean(flat, proportiontocut=0.25, axis=-1),
+            _interquartile_mean(flat),
             task_means.mean(axis=-1),
             np.median(task_means, axis=-1),
             1.0 - np.minimum(flat, 1.0).mean(axis=-1),

@@ -13,7 +13,6 @@ import importlib
 import itertools
 import re
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ import gymnasium as gym
 import yaml
 
 import ge_envs
+from eval_protocols.builtins import builtin_names, builtin_path
 from ge_agents import ALGORITHMS, resolve_config
 from ge_agents.algorithms import action_mismatch
 
@@ -461,18 +461,10 @@ def _parse_resolved(raw: dict, source: str, import_agents: bool = True) -> Proto
     )
 
 
-def builtin_names() -> list[str]:
-    """The names of the protocols shipped with the package."""
-    folder = resources.files("eval_protocols") / "protocols"
-    return sorted(
-        p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml")
-    )
-
-
 def protocol_path(name_or_path: str) -> Path:
     """A built-in protocol's file, or the given path."""
     if name_or_path in builtin_names():
-        return Path(str(resources.files("eval_protocols") / "protocols" / f"{name_or_path}.yaml"))
+        return builtin_path(name_or_path)
     path = Path(name_or_path)
     if not path.is_file():
         builtins = ", ".join(builtin_names())
