@@ -18,13 +18,32 @@ from typing import Any
 import numpy as np
 
 # A run "solves" a task when its windowed metric reaches this (10 for the chain; Gymnasium's
-# reward thresholds, in the paper's metric, for the sparse tasks).
+# reward thresholds, in the paper's metric, for the sparse tasks). CartPole's 475 is 95% of its
+# 500-step limit, so a protocol's own max_episode_steps scales it (``solve_threshold``).
 SOLVE_THRESHOLDS = {
     "ChainMDP-v0": 10.0,
     "SparseCartPole-v0": 475.0,
     "SparseMountainCar-v0": 0.9,
     "SparseAcrobot-v0": -100.0,
 }
+_THRESHOLD_PER_LIMIT = {"SparseCartPole-v0": 475.0 / 500}
+
+
+def solve_threshold(protocol) -> float | None:
+    """The windowed metric at which a run of ``protocol`` counts as solved (None: no threshold).
+
+    The protocol's ``metrics.solve_threshold`` if it sets one; else the task's
+    ``SOLVE_THRESHOLDS`` entry, which for Sparse CartPole is 95% of the episode limit (475 of
+    500, or 190 with ``max_episode_steps: 200``).
+    """
+    if protocol.metrics.solve_threshold is not None:
+        return protocol.metrics.solve_threshold
+    from eval_protocols.horizons import horizon
+
+    env_id = protocol.env_id.rpartition(":")[2]
+    if env_id in _THRESHOLD_PER_LIMIT:
+        return _THRESHOLD_PER_LIMIT[env_id] * horizon(protocol.env_id, protocol.env_kwargs)
+    return SOLVE_THRESHOLDS.get(env_id)
 
 
 def windowed_return(values: np.ndarray, window: int) -> np.ndarray:

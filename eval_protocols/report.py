@@ -14,13 +14,13 @@ import numpy as np
 import pandas as pd
 
 from eval_protocols.metrics import (
-    SOLVE_THRESHOLDS,
     aggregate_scores,
     episodes_to_solve,
     final_by_run,
     mean_with_ci,
     probability_of_improvement,
     score_matrices,
+    solve_threshold,
 )
 from eval_protocols.reference import Reference, beside, check_comparable
 from eval_protocols.results import load_results, load_summaries
@@ -39,7 +39,7 @@ def _final_greedy(evals: pd.DataFrame) -> str:
 def _table(frame: pd.DataFrame, protocol, counts: dict[str, str]) -> list[str]:
     train, evals = frame[frame["phase"] == "train"], frame[frame["phase"] == "eval"]
     window = protocol.metrics.window
-    threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
+    threshold = solve_threshold(protocol)
     matrices = score_matrices([train], window)
     aggregates = aggregate_scores(matrices) if matrices else {}
     lines = [
@@ -127,7 +127,7 @@ def report(folder: Path, protocol, reference: Reference | None = None) -> str:
     runs = list(zip(frame["agent"], frame["seed"], strict=True))
     is_lucky = np.array([run in lucky for run in runs], dtype=bool)
     is_unchecked = np.array([run in unchecked for run in runs], dtype=bool)
-    threshold = SOLVE_THRESHOLDS.get(protocol.env_id)
+    threshold = solve_threshold(protocol)
     lines = [
         f"# {protocol.name}: {protocol.description}",
         "",
@@ -136,7 +136,7 @@ def report(folder: Path, protocol, reference: Reference | None = None) -> str:
         + (
             "no solve threshold for this task"
             if threshold is None
-            else f"solved = windowed metric >= {threshold}"
+            else f"solved = windowed metric >= {threshold:g}"
         ),
         "",
     ]

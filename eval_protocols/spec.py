@@ -41,7 +41,7 @@ REQUIRED_KEYS = ("name", "env", "agents", "seeds", "budget")
 ENV_KEYS = ("id", "kwargs")
 AGENT_KEYS = ("algorithm", "config")
 BUDGET_KEYS = ("iterations", "episodes_per_iteration", "eval_episodes")
-METRICS_KEYS = ("window", "state_visits", "trajectories")
+METRICS_KEYS = ("window", "state_visits", "trajectories", "solve_threshold")
 TRAJECTORY_KEYS = ("iterations",)
 TUNE_KEYS = ("seeds", "grid", "select")
 SELECT_RULES = ("highest-final-mean", "highest-final-median")
@@ -80,6 +80,8 @@ class Metrics:
     window: int = 20
     state_visits: bool = False
     trajectory_iterations: tuple[int, ...] = ()
+    solve_threshold: float | None = None
+    """The windowed metric that counts as solved (None: the task's, ``solve_threshold``)."""
 
 
 @dataclass(frozen=True)
@@ -224,7 +226,7 @@ def load_outside_agent(algorithm: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def _check_agent(source: str, path: str, value: Any, import_agents: bool = True) -> AgentSpec:
+def _check_agent(source: str, path: str, value: Any, check_agents: bool = True) -> AgentSpec:
     value = _check_keys(source, path, value, AGENT_KEYS, required=("algorithm",))
     algorithm, config = value["algorithm"], value.get("config", {}) or {}
     if not isinstance(algorithm, str):
@@ -232,7 +234,7 @@ def _check_agent(source: str, path: str, value: Any, import_agents: bool = True)
     if not isinstance(config, dict):
         _fail(source, f"{path}.config", f"must be a mapping of config fields, got {config!r}")
     if is_outside_agent(algorithm):
-        if import_agents:
+        if check_agents:
             try:
                 load_outside_agent(algorithm)
             except (ImportError, AttributeError) as error:
@@ -241,6 +243,8 @@ def _check_agent(source: str, path: str, value: Any, import_agents: bool = True)
                     f"{path}.algorithm",
                     f"cannot import outside agent {algorithm!r}: {error}; {IMPORT_HINT}",
                 )
+        return AgentSpec(algorithm, dict(config))
+    if not check_agents:
         return AgentSpec(algorithm, dict(config))
     if algorithm not in ALGORITHMS:
         allowed = [*ALGORITHMS, "package.module:Factory"]
@@ -350,7 +354,12 @@ def _check_metrics(source: str, value: Any, env_id: str) -> Metrics:
         for i, it in enumerate(traj["iterations"]):
             _check_int(source, f"metrics.trajectories.iterations[{i}]", it, 0)
         iterations = tuple(traj["iterations"])
-    return Metrics(window, visits, iterations)
+    threshold = value.get("solve_threshold")
+    if threshold is not None and (
+        isinstance(threshold, bool) or not isinstance(threshold, int | float)
+    ):
+        _fail(source, "metrics.solve_threshold", f"must be a number, got {threshold!r}")
+    return Metrics(window, visits, iterations, None if threshold is None else float(threshold))
 
 
 def _check_grid(
@@ -383,41 +392,43 @@ def _check_grid(
     return grid
 
 
-def parse(raw: Any, source: str, scale: str | None = None, import_agents: bool = True) -> Protocol:
+def parse(raw: Any, source: str, scale: str | None = None, check_agents: bool = True) -> Protocol:
     """Validate a protocol mapping (from ``source``), applying the named ``scale`` first.
 
     Every scale is validated, used or not, so a typo in one is found at once. Without
-    ``import_agents`` an outside agent's module is not imported (to read results only).
+    ``check_agents`` the agents are taken as written: an outside agent's module is not imported
+    and a built-in's config is not checked (to read results only).
     """
     raw = _check_keys(source, "", raw, TOP_KEYS, REQUIRED_KEYS)
     scales = raw.get("scales", {}) or {}
     if not isinstance(scales, dict) or not all(isinstance(v, dict) for v in scales.values()):
         _fail(source, "scales", "must map scale names to mappings of overrides")
     if scale is None:
+        protocol = _parse_resolved(raw, source, check_agents)  # the file's own mistakes first
         for other in scales:  # a typo in any scale is an error now, not when it is used
-            _check_scale(raw, source, other, import_agents)
-        return _parse_resolved(raw, source, import_agents)
+            _check_scale(raw, source, other, check_agents)
+        return protocol
     if scale not in scales:
         _fail(source, "scales", f"unknown scale {scale!r}; this protocol has {list(scales)}")
     # a mistake in the file itself is named as such, not by the scale
-    _parse_resolved(raw, source, import_agents)
-    return _check_scale(raw, source, scale, import_agents)
+    _parse_resolved(raw, source, check_agents)
+    return _check_scale(raw, source, scale, check_agents)
 
 
-def _check_scale(raw: dict, source: str, scale: str, import_agents: bool) -> Protocol:
+def _check_scale(raw: dict, source: str, scale: str, check_agents: bool) -> Protocol:
     """The protocol with ``scales[scale]`` merged in; errors say they come from that scale."""
     overrides = raw["scales"][scale]
     if "scales" in overrides or "name" in overrides:
         _fail(source, f"scales.{scale}", "may not override name or scales")
     try:
         merged = _check_keys(source, "", _deep_merge(raw, overrides), TOP_KEYS, REQUIRED_KEYS)
-        return _parse_resolved(merged, source, import_agents)
+        return _parse_resolved(merged, source, check_agents)
     except ProtocolError as error:
         detail = str(error).removeprefix(f"{source}: ")
         raise ProtocolError(f"{source}: scales.{scale} applied: {detail}") from None
 
 
-def _parse_resolved(raw: dict, source: str, import_agents: bool = True) -> Protocol:
+def _parse_resolved(raw: dict, source: str, check_agents: bool = True) -> Protocol:
     """Validate a protocol mapping whose scale, if any, is already merged in."""
     name = raw["name"]
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
@@ -432,8 +443,9 @@ def _parse_resolved(raw: dict, source: str, import_agents: bool = True) -> Proto
     for label, agent in raw["agents"].items():
         if not isinstance(label, str) or not NAME_PATTERN.match(label):
             _fail(source, f"agents.{label}", "agent labels must match [a-z0-9-]+")
-        agents[label] = _check_agent(source, f"agents.{label}", agent, import_agents)
-        _check_action_kind(source, label, agents[label].algorithm, env_id, action_space)
+        agents[label] = _check_agent(source, f"agents.{label}", agent, check_agents)
+        if check_agents:
+            _check_action_kind(source, label, agents[label].algorithm, env_id, action_space)
     resolved = {k: v for k, v in raw.items() if k != "scales"}
     budget = _check_budget(source, raw["budget"])
     metrics = _check_metrics(source, raw.get("metrics"), env_id)
@@ -496,4 +508,4 @@ def load_results_protocol(folder: Path) -> Protocol:
         raise FileNotFoundError(
             f"{folder}: not a results folder (no protocol.yaml); pass DIR/<protocol>"
         )
-    return parse(yaml.safe_load(path.read_text()), str(path), import_agents=False)
+    return parse(yaml.safe_load(path.read_text()), str(path), check_agents=False)

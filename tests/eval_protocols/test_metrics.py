@@ -165,3 +165,29 @@ def test_performance_profiles_are_rliables_for_the_same_seed():
     for agent in matrices:
         np.testing.assert_allclose(ours[agent], theirs[agent])
         np.testing.assert_allclose(our_cis[agent], their_cis[agent])
+
+
+def test_the_solve_threshold_is_the_protocols_or_the_tasks_at_its_episode_limit():
+    from eval_protocols import spec
+    from eval_protocols.metrics import solve_threshold
+
+    def protocol(env, algorithm="dqn", **metrics):
+        raw = {
+            "name": "p",
+            "env": env,
+            "agents": {"a": {"algorithm": algorithm}},
+            "seeds": 1,
+            "budget": {"iterations": 1},
+            "metrics": metrics,
+        }
+        return spec.parse(raw, "p.yaml")
+
+    cartpole = {"id": "SparseCartPole-v0"}
+    assert solve_threshold(protocol(cartpole)) == 475.0
+    short = {"id": "SparseCartPole-v0", "kwargs": {"max_episode_steps": 200}}
+    assert solve_threshold(protocol(short)) == pytest.approx(190.0)
+    assert solve_threshold(protocol(short, solve_threshold=150)) == 150.0
+    assert solve_threshold(protocol({"id": "SparseAcrobot-v0"})) == -100.0
+    assert solve_threshold(protocol({"id": "InvertedPendulum-v5"}, "ddpg")) is None
+    with pytest.raises(spec.ProtocolError, match="metrics.solve_threshold: must be a number"):
+        protocol(cartpole, solve_threshold="high")

@@ -228,3 +228,11 @@ def test_a_mistake_in_the_file_itself_is_not_blamed_on_the_scale_applied(write_p
     assert main(["run", str(path), "--scale", "quick", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "seeds: must be a count >= 1" in err and "scales.quick applied" not in err
+
+
+def test_a_mistake_in_the_file_is_named_as_the_files_when_no_scale_is_asked_for(write_protocol):
+    path = write_protocol(TINY.replace("iterations: 2", "iterations: 0"))
+    with pytest.raises(spec.ProtocolError) as error:
+        spec.load(str(path))  # the quick scale leaves iterations as the file has them
+    assert "budget.iterations: must be an integer >= 1" in str(error.value)
+    assert "scales.quick applied" not in str(error.value)
