@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import concurrent.futures
 import multiprocessing
+import os
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Callable, Iterable, Sequence
@@ -143,13 +145,43 @@ def _collect_pool(futures: dict, queue, collect: Callable, episodes: tqdm) -> No
             collect(job, statuses)
 
 
+RAY_CONNECT_TIMEOUT_S = 10
+
+
+def ray_address(address: str | None) -> str:
+    """What ``ray.init`` joins: a new local Ray without ``--address`` (nor ``RAY_ADDRESS``).
+
+    ``ray.init(address=None)`` would join the cluster this machine started last (the address
+    in Ray's ``ray_current_cluster`` file) and, once that head has stopped, retry it for ever.
+    A ``host:port`` must answer within ``RAY_CONNECT_TIMEOUT_S`` (else ``ValueError``, one
+    line naming it); ``auto`` and ``ray://`` addresses are Ray's to resolve.
+    """
+    address = address or os.environ.get("RAY_ADDRESS")
+    if not address:
+        return "local"
+    if address == "auto" or "://" in address:
+        return address
+    host, _, port = address.rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except (OSError, ValueError):
+        raise ValueError(
+            f"--address {address}: no Ray head answers there (start one with `ray start "
+            "--head`, or leave --address out to run on a new local Ray)"
+        ) from None
+    return address
+
+
 def _run_ray(todo: list[Job], collect: Callable, address: str | None) -> None:
     try:
         import ray
     except ImportError as error:
         raise ValueError("--executor ray needs Ray: pip install 'ge-exploration[ray]'") from error
     ray.init(
-        address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False
+        address=ray_address(address),
+        ignore_reinit_error=True,
+        include_dashboard=False,
+        log_to_driver=False,
     )
 
     @ray.remote(num_cpus=1)

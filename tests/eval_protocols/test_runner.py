@@ -1,5 +1,8 @@
 import csv
 import json
+import tempfile
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,11 +184,33 @@ def test_trajectories_are_recorded_at_the_chosen_iterations(write_protocol, tmp_
 
 @pytest.mark.slow
 @pytest.mark.pool
-def test_the_ray_executor_writes_the_same_bytes_as_the_local_one(tiny, tmp_path):
+def test_the_ray_executor_writes_the_same_bytes_as_the_local_one(tiny, tmp_path, monkeypatch):
+    # Ray's file of the cluster started last names a head that has gone: without --address the
+    # sweep must start a local Ray, not retry that head for ever (a short folder: Ray's sockets)
+    ray_tmp = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))
+    (ray_tmp / "ray").mkdir()
+    (ray_tmp / "ray" / "ray_current_cluster").write_text(f"127.0.0.1:{_free_port()}")
+    monkeypatch.setenv("RAY_TMPDIR", str(ray_tmp))
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
     run(tiny, tmp_path / "local", jobs=1)
     statuses = run_protocol(spec.load(str(tiny)), tmp_path / "ray", executor="ray", progress=False)
     assert set(statuses.values()) == {"done"}
     assert csv_bytes(tmp_path / "ray") == csv_bytes(tmp_path / "local")
+
+
+def test_a_dead_ray_address_fails_at_once_with_one_line(tiny, tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    dead = f"127.0.0.1:{_free_port()}"
+    start = time.perf_counter()
+    out = ["--out", str(tmp_path), "--no-progress"]
+    assert main(["run", str(tiny), "--executor", "ray", "--address", dead, *out]) == 2
+    assert time.perf_counter() - start < 30  # a hang guard: Ray would retry for ever
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"ge-eval: error: --address {dead}: no Ray head answers there (start one with `ray "
+        "start --head`, or leave --address out to run on a new local Ray)"
+    )
+    assert not list(tmp_path.glob("*/runs/*/seed-*.csv"))
 
 
 def _free_port() -> int:
