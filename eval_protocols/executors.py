@@ -7,6 +7,7 @@ task sends its files home for the driver to write under its own ``--out``.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -14,6 +15,7 @@ import socket
 import sys
 import threading
 from collections.abc import Callable, Iterable, Sequence
+from multiprocessing import resource_tracker
 from pathlib import Path
 
 import torch
@@ -110,23 +112,46 @@ class _BarQueue:
         self.bar.update(count)
 
 
+@contextlib.contextmanager
+def _ctrl_c_held():
+    """Hold SIGINT while the block starts processes (milliseconds), then deliver it.
+
+    A process started inside inherits the blocked signal for life, so Ctrl-C pressed while the
+    workers still import torch prints none of their tracebacks (the driver stops them itself);
+    the driver's own Ctrl-C, pressed inside, raises ``KeyboardInterrupt`` as the block ends.
+    """
+    # multiprocessing's resource tracker unblocks SIGINT once it has started its process: start
+    # it first, so that it cannot unblock the signal inside the block
+    resource_tracker.ensure_running()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm) -> None:
     context = multiprocessing.get_context("spawn")
-    with (
-        context.Manager() as manager,
-        concurrent.futures.ProcessPoolExecutor(
-            jobs, mp_context=context, initializer=_worker_init
-        ) as pool,
-    ):
-        queue = manager.Queue()  # workers report finished episodes for the progress bar
-        # the pool starts jobs in submission order: the longest first, as ``schedule`` put them
-        futures = {pool.submit(execute, job, queue): job for job in todo}
+    pool = None
+    with contextlib.ExitStack() as stack:
         try:
+            with _ctrl_c_held():
+                manager = stack.enter_context(context.Manager())
+                pool = stack.enter_context(
+                    concurrent.futures.ProcessPoolExecutor(
+                        jobs, mp_context=context, initializer=_worker_init
+                    )
+                )
+                queue = manager.Queue()  # workers report finished episodes for the bar
+                # the pool starts its workers in submit, and jobs in submission order: the
+                # longest first, as ``schedule`` put them
+                futures = {pool.submit(execute, job, queue): job for job in todo}
             _collect_pool(futures, queue, collect, episodes)
         except KeyboardInterrupt:  # stop now: unfinished runs have written nothing yet
-            for process in list(pool._processes.values()):  # no public way to stop a busy pool
-                process.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
+            if pool is not None:
+                for process in list(pool._processes.values()):  # no public way to stop it
+                    process.terminate()
+                pool.shutdown(wait=False, cancel_futures=True)
             raise
 
 

@@ -154,6 +154,33 @@ def test_ctrl_c_stops_a_pool_sweep_without_hanging_with_one_line_and_a_rerun_fin
     assert not [p for p in out.rglob(".*")]
 
 
+@pytest.mark.slow
+@pytest.mark.pool
+def test_ctrl_c_while_the_workers_still_start_prints_the_one_line_and_no_traceback(
+    write_protocol, tmp_path
+):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = write_protocol(TWO_JOBS)
+    command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path)]
+    process = subprocess.Popen(
+        [*command, "--out", str(tmp_path), "--jobs", "2", "--no-progress"],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    deadline = time.monotonic() + 60
+    while len(_children(process.pid)) < 3 and time.monotonic() < deadline:  # 2 workers, 1 manager
+        time.sleep(0.01)
+    os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches every process of the group
+    _, err = process.communicate(timeout=GENEROUS_STOP_BOUND_S)
+    assert process.returncode == 130
+    assert err.splitlines() == ["ge-eval: interrupted: 0 runs finished, rerun to resume"], err
+
+
 def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():
     import subprocess
     import sys
