@@ -1,5 +1,7 @@
 """Reference results: compact files per agent, and a user's study reported beside them."""
 
+import json
+
 import pytest
 import yaml
 
@@ -74,6 +76,52 @@ def test_a_missing_reference_names_the_shipped_ones(built_in, capsys):
     folder, _ = built_in
     assert main(["report", str(folder), "--reference", "no-such-protocol"]) == 2
     assert "neither a shipped reference" in capsys.readouterr().err
+
+
+FIGURE_2 = ["fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128"]
+
+
+def test_the_figure_2_references_ship_with_the_package():
+    assert set(FIGURE_2) <= set(shipped_names())
+
+
+def test_a_full_budget_study_reports_beside_the_shipped_fig2b_runs(tmp_path, capsys):
+    # a user's study of fig2b's task and budget: here the shipped DQN runs, relabelled "mine"
+    # and written as a results folder, so that no test trains 600 episodes
+    shipped = load_reference("fig2b-chain-n50")
+    folder = tmp_path / "my-study"
+    source = dict(spec.load("fig2b-chain-n50").source, name="my-study")
+    source["agents"] = {"mine": {"algorithm": "dqn", "config": {"epsilon": 0.1}}}
+    folder.mkdir()
+    (folder / "protocol.yaml").write_text(yaml.safe_dump(source, sort_keys=False))
+    mine = shipped.frame[shipped.frame["agent"] == "dqn"].assign(agent="mine")
+    for seed, rows in mine.groupby("seed"):
+        path = folder / "runs" / "mine" / f"seed-{seed}"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rows.to_csv(path.with_suffix(".csv"), index=False)
+        summary = {**shipped.summaries[("dqn", seed)], "seed": int(seed), "seed_schedule": 2}
+        path.with_suffix(".json").write_text(json.dumps(summary))
+    assert main(["report", str(folder), "--reference", "fig2b-chain-n50"]) == 0
+    text = capsys.readouterr().out
+    for label in ("mine", "ge-paper", "ge", "noisynet", "dqn", "bdqn"):
+        assert f"| {label} | 5 of 5 finished" in text, label
+    ours, theirs = _row(text, "mine"), _row(text, "dqn")  # the same runs: the same numbers
+    assert ours[2] == theirs[2] and ours[4:] == theirs[4:]  # (IQM's resamples come in turn)
+    assert ours[3].split()[0] == theirs[3].split()[0]
+    for label in ("ge-paper", "ge", "noisynet", "dqn", "bdqn"):
+        assert f"P(mine > {label}) on the final windowed metric: " in text
+
+
+def _row(text: str, agent: str) -> list[str]:
+    line = next(li for li in text.splitlines() if li.startswith(f"| {agent} |"))
+    return [cell.strip() for cell in line.strip("|").split("|")]
+
+
+def test_a_quick_study_is_refused_by_the_full_budget_reference(built_in, capsys):
+    folder, _ = built_in
+    assert main(["report", str(folder), "--reference", "fig2b-chain-n50"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--reference fig2b-chain-n50: its budget is" in err
 
 
 @pytest.mark.parametrize("name", shipped_names())
