@@ -114,20 +114,27 @@ class _BarQueue:
 
 @contextlib.contextmanager
 def _ctrl_c_held():
-    """Hold SIGINT while the block starts processes (milliseconds), then deliver it.
+    """Hold Ctrl-C while the block starts processes (milliseconds), then raise it.
 
-    A process started inside inherits the blocked signal for life, so Ctrl-C pressed while the
-    workers still import torch prints none of their tracebacks (the driver stops them itself);
-    the driver's own Ctrl-C, pressed inside, raises ``KeyboardInterrupt`` as the block ends.
+    A process started inside inherits SIGINT blocked for life, so Ctrl-C pressed while the
+    workers still import torch prints none of their tracebacks (the driver stops them itself).
+    The driver's own Ctrl-C inside only sets a flag, even when another of its threads takes
+    the signal (Python runs handlers in the main thread), so that no process is left half
+    started; ``KeyboardInterrupt`` is raised as the block ends.
     """
     # multiprocessing's resource tracker unblocks SIGINT once it has started its process: start
     # it first, so that it cannot unblock the signal inside the block
     resource_tracker.ensure_running()
+    pressed = []
+    previous = signal.signal(signal.SIGINT, lambda *_: pressed.append(True))
     signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.signal(signal.SIGINT, previous)
+    if pressed:
+        raise KeyboardInterrupt
 
 
 def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm) -> None:
