@@ -1,4 +1,4 @@
-# The demo (`make demo`): the paper's point in 80 to 120 s on 2 cores. On a 100-state chain
+# The demo (`make demo`): the paper's point in about 2 minutes on 2 cores. On a 100-state chain
 # DQN's epsilon-greedy dithering does not find the far end in 200 episodes, while GE (the paper's
 # algorithm exactly: flat prior, sigma 0.1) explores deep enough to find it and then exploits it.
 # Measured on an AVX2 AMD EPYC: GE solved 3 of 4 seeds (median 154 episodes, the fourth at 9.7
