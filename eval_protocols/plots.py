@@ -456,7 +456,7 @@ def folder_figures(folder: Path, protocol, reference=None) -> dict[str, plt.Figu
     sns.set_theme(style="whitegrid")
     frame = load_results(folder)
     if reference is not None:
-        check_comparable(protocol, reference)
+        check_comparable(folder, protocol, reference)
         frame, _, _ = beside(frame, {}, reference)
     colours = palette(frame["agent"].unique())
     figures = {"curves": curves_figure(frame, protocol, colours)}

@@ -50,7 +50,7 @@ SUMMARY_FIELDS = (
 )
 
 
-def experiment(protocol) -> dict[str, Any]:
+def experiment(protocol, seed_schedule: Any = SCHEDULE_VERSION) -> dict[str, Any]:
     """What two sets of runs must share to be compared: task, budget, window, seeds, schedule."""
     budget = protocol.budget
     return {
@@ -62,7 +62,7 @@ def experiment(protocol) -> dict[str, Any]:
         },
         "window": protocol.metrics.window,
         "seeds": list(protocol.seeds),
-        "seed_schedule": SCHEDULE_VERSION,
+        "seed_schedule": seed_schedule,
     }
 
 
@@ -91,7 +91,7 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
     never stands for fewer runs than it says.
     """
     frame, summaries = load_results(folder), load_summaries(folder)
-    if set(schedule_versions(folder)) != {SCHEDULE_VERSION}:
+    if {s.get("seed_schedule", 1) for s in summaries.values()} != {SCHEDULE_VERSION}:
         raise ValueError(f"{folder}: its runs are not of seed schedule {SCHEDULE_VERSION}")
     written = []
     for label, rows in frame.groupby("agent", sort=True):
@@ -203,9 +203,14 @@ def load_reference(name_or_path: str) -> Reference:
     return Reference(name_or_path, first, frame, summaries)
 
 
-def check_comparable(protocol, reference: Reference) -> None:
-    """Refuse (``ValueError``, one line) a reference whose experiment differs from ours."""
-    ours = experiment(protocol)
+def check_comparable(folder: Path, protocol, reference: Reference) -> None:
+    """Refuse (``ValueError``, one line) a reference whose experiment differs from ours.
+
+    Ours is results folder ``folder`` of ``protocol``: its task, budget, window and seeds, and
+    the seed schedule its runs' summaries record.
+    """
+    versions = sorted(schedule_versions(folder))
+    ours = experiment(protocol, versions[0] if len(versions) == 1 else versions)
     for key in EXPERIMENT_KEYS:
         if ours[key] != reference.experiment[key]:
             raise ValueError(

@@ -113,7 +113,7 @@ def report(folder: Path, protocol, reference: Reference | None = None) -> str:
     """The markdown report of a results folder, with ``reference``'s agents beside its own."""
     frame, summaries, shipped = load_results(folder), load_summaries(folder), []
     if reference is not None:
-        check_comparable(protocol, reference)
+        check_comparable(folder, protocol, reference)
         frame, summaries, shipped = beside(frame, summaries, reference)
     train = frame[frame["phase"] == "train"]
     lucky = {key for key, s in summaries.items() if s.get("initial_greedy_reaches")}

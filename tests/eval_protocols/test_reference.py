@@ -7,7 +7,7 @@ import yaml
 
 from eval_protocols import spec
 from eval_protocols.cli import main
-from eval_protocols.reference import check_comparable, load_reference, shipped_names
+from eval_protocols.reference import experiment, load_reference, shipped_names
 from eval_protocols.results import load_results
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS
 
@@ -72,6 +72,24 @@ def test_another_budget_is_refused_with_one_line_naming_it(built_in, tmp_path, c
         assert '"iterations": 2' in err and '"iterations": 3' in err
 
 
+def test_a_folder_of_the_earlier_seed_schedule_is_refused_by_the_reference(
+    built_in, tmp_path, capsys
+):
+    import shutil
+
+    folder, reference_folder = built_in
+    old = tmp_path / "old"
+    shutil.copytree(folder, old)
+    for path in old.glob("runs/*/seed-*.json"):  # as version 1 wrote them: no seed_schedule
+        summary = json.loads(path.read_text())
+        del summary["seed_schedule"]
+        path.write_text(json.dumps(summary))
+    for command in ("report", "plot"):
+        assert main([command, str(old), "--reference", str(reference_folder)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "its seed schedule is 2, this folder's 1" in err
+
+
 def test_a_missing_reference_names_the_shipped_ones(built_in, capsys):
     folder, _ = built_in
     assert main(["report", str(folder), "--reference", "no-such-protocol"]) == 2
@@ -127,8 +145,8 @@ def test_a_quick_study_is_refused_by_the_full_budget_reference(built_in, capsys)
 @pytest.mark.parametrize("name", shipped_names())
 def test_every_shipped_reference_is_of_its_built_in_protocol(name):
     reference = load_reference(name)
-    check_comparable(spec.load(name), reference)  # task, budget, window, seeds, schedule
     protocol = spec.load(name)
+    assert reference.experiment == experiment(protocol)  # task, budget, window, seeds, schedule
     assert reference.labels == sorted(protocol.agents)
     runs = reference.frame[reference.frame["phase"] == "train"].groupby(["agent", "seed"])
     assert runs.ngroups == len(protocol.agents) * len(protocol.seeds)
