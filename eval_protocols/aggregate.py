@@ -19,7 +19,7 @@ from eval_protocols.metrics import (
     results_folders,
     score_matrices,
 )
-from eval_protocols.seeds import check_one_schedule, schedule_versions
+from eval_protocols.seeds import check_one_schedule
 
 METRICS = (
     ("iqm", "IQM"),
@@ -41,14 +41,7 @@ def tasks_of(paths: Sequence[Path]) -> list[Path]:
     folders = [folder for path in paths for folder in results_folders(Path(path))]
     if not folders:
         raise FileNotFoundError("no results folders given")
-    versions = {}
-    for folder in folders:
-        check_one_schedule(folder)
-        for version in schedule_versions(folder):
-            versions.setdefault(version, folder)
-    if len(versions) > 1:
-        (a, first), (b, second) = sorted(versions.items())[:2]
-        raise ValueError(f"{first} has seed schedule {a} and {second} {b}; they do not compare")
+    check_one_schedule(*folders)
     return folders
 
 

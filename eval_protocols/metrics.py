@@ -178,7 +178,7 @@ def _resampled(matrices: Sequence[np.ndarray], reps: int) -> list[np.ndarray]:
 
 def _percentile_interval(values: np.ndarray) -> np.ndarray:
     """The 95% percentile interval of bootstrap ``values`` (reps, k): shape (2, k), as arch's."""
-    return np.array([np.percentile(values[:, i], [2.5, 97.5]) for i in range(values.shape[1])]).T
+    return np.percentile(values, [2.5, 97.5], axis=0)
 
 
 def _interquartile_mean(x: np.ndarray) -> np.ndarray:

@@ -102,7 +102,7 @@ def run_protocols(
         raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
     for protocol in protocols:
         for folder in (Path(out) / protocol.name, Path(out) / protocol.name / "tuning"):
-            check_one_schedule(folder, SCHEDULE_VERSION)
+            check_one_schedule(folder, version=SCHEDULE_VERSION)
     for protocol in protocols:
         write_protocol(protocol, out)
     if command is not None:  # what ran here, one line per invocation

@@ -45,18 +45,22 @@ def schedule_versions(folder: Path) -> dict[int, str]:
     return versions
 
 
-def check_one_schedule(folder: Path, version: int | None = None) -> None:
-    """Refuse (``ValueError``) a results folder whose runs mix seed schedules.
+def check_one_schedule(*folders: Path, version: int | None = None) -> None:
+    """Refuse (``ValueError``) results folders whose runs mix seed schedules.
 
     With ``version`` (a sweep about to add runs), runs of any other schedule are refused too.
     """
-    versions = schedule_versions(folder)
+    versions: dict[int, str] = {}
+    for folder in folders:
+        for found, run in schedule_versions(folder).items():
+            versions.setdefault(found, run if len(folders) == 1 else f"{Path(folder).name}/{run}")
     if version is not None:
         versions.setdefault(version, "this version of ge-eval")
     if len(versions) > 1:
+        where = folders[0] if len(folders) == 1 else "these results folders"
         (a, run_a), (b, run_b) = sorted(versions.items())[:2]
         raise ValueError(
-            f"{folder} mixes seed schedules {a} ({run_a}) and {b} ({run_b}); "
+            f"{where} mixes seed schedules {a} ({run_a}) and {b} ({run_b}); "
             "runs of different schedules do not compare: use another --out"
         )
 
