@@ -233,18 +233,17 @@ def _check_agent(source: str, path: str, value: Any, check_agents: bool = True) 
         _fail(source, f"{path}.algorithm", f"must be a string, got {algorithm!r}")
     if not isinstance(config, dict):
         _fail(source, f"{path}.config", f"must be a mapping of config fields, got {config!r}")
-    if is_outside_agent(algorithm):
-        if check_agents:
-            try:
-                load_outside_agent(algorithm)
-            except (ImportError, AttributeError) as error:
-                _fail(
-                    source,
-                    f"{path}.algorithm",
-                    f"cannot import outside agent {algorithm!r}: {error}; {IMPORT_HINT}",
-                )
+    if not check_agents:  # reading results: the agents as written, none imported
         return AgentSpec(algorithm, dict(config))
-    if not check_agents:
+    if is_outside_agent(algorithm):
+        try:
+            load_outside_agent(algorithm)
+        except (ImportError, AttributeError) as error:
+            _fail(
+                source,
+                f"{path}.algorithm",
+                f"cannot import outside agent {algorithm!r}: {error}; {IMPORT_HINT}",
+            )
         return AgentSpec(algorithm, dict(config))
     if algorithm not in ALGORITHMS:
         allowed = [*ALGORITHMS, "package.module:Factory"]
