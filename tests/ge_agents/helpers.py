@@ -274,15 +274,16 @@ def unlucky_seeds(algorithm, n, count):
 
 # ---- the sparse tasks' learning checks --------------------------------------------------------
 
-SPARSE_SEEDS, SPARSE_EPISODES, SPARSE_WINDOW = [0, 1], 200, 20
+SPARSE_SEEDS, SPARSE_WINDOW = [0, 1], 20
 
 
-def final_sparse_metrics(algorithm, env_id):
-    """Each seed's mean paper metric over its last 20 of 200 training episodes at the defaults.
+def final_sparse_metrics(env_id, episodes, algorithm="ge"):
+    """Each seed's mean paper metric over its last 20 of ``episodes`` training episodes.
 
-    Seeds 0 and 1 in lockstep, denormals flushed as ge-train and ge-eval flush them.
+    ``algorithm`` at its defaults, seeds 0 and 1 in lockstep, denormals flushed as ge-train
+    and ge-eval flush them.
     """
-    runs = train_seeds(algorithm, env_id, SPARSE_SEEDS, SPARSE_EPISODES, flush_denormals=True)
+    runs = train_seeds(algorithm, env_id, SPARSE_SEEDS, episodes, flush_denormals=True)
     finals = []
     for run in runs.values():
         last = run.train[-SPARSE_WINDOW:]

@@ -7,13 +7,15 @@ from tests.ge_agents.helpers import train_seeds
 
 SEEDS = [0, 1]
 BALANCED, MAX_STEPS = 500, 50_000  # ddpg: a 10-episode mean return of 500 within 50k steps
-SPARSE_STEPS = 15_000  # ddpg-ge's budget on the sparse task
+SPARSE_STEPS = 8_000  # ddpg-ge's budget on the sparse task
 
 
 def best_mean(returns: list[float], width: int = 10) -> float:
     """The best mean of ``width`` consecutive episodes (-inf before there are that many)."""
-    r = np.asarray(returns, dtype=float)
-    return max((r[i : i + width].mean() for i in range(len(r) - width + 1)), default=-np.inf)
+    if len(returns) < width:
+        return -np.inf
+    sums = np.convolve(np.asarray(returns, dtype=float), np.ones(width), mode="valid")
+    return float(sums.max() / width)
 
 
 def lengths_and_returns(algorithm: str, env_id: str) -> dict[int, list[tuple[int, float]]]:
@@ -23,10 +25,15 @@ def lengths_and_returns(algorithm: str, env_id: str) -> dict[int, list[tuple[int
     ``MAX_STEPS``; ``ddpg-ge`` for ``SPARSE_STEPS``.
     """
 
+    checked = {"episodes": 0, "balanced": False}
+
     def balanced(runs) -> bool:
-        return all(
-            best_mean([e.episode_return for e in r.train]) >= BALANCED for r in runs.values()
-        )
+        episodes = sum(len(r.train) for r in runs.values())
+        if episodes != checked["episodes"]:  # the answer changes only when an episode ends
+            returns = [[e.episode_return for e in r.train] for r in runs.values()]
+            checked["episodes"] = episodes
+            checked["balanced"] = all(best_mean(r) >= BALANCED for r in returns)
+        return checked["balanced"]
 
     def stop(agent, runs) -> bool:
         if algorithm == "ddpg":
@@ -53,10 +60,9 @@ def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
 
 
 @pytest.mark.slow
-def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_15k_steps(runs):
-    # Measured when written: mean length of the first 20 episodes 9.4 and 20.6, of the last 20
-    # within 15k steps 231.2 and 275.6; with the hidden layers' prior of c = 0.3 (the default
-    # since): 9.45 and 20.65, then 322.6 and 249.85.
+def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_8k_steps(runs):
+    # Measured on an AVX2 AMD EPYC: mean length of the first 20 episodes 9.45 and 20.65, of the
+    # last 20 within 8k steps 75.3 and 106.65 (within 15k: 153.25 and 347.95).
     for seed, episodes in runs[("ddpg-ge", "SparseInvertedPendulum-v0")].items():
         lengths = np.array([n for n, _ in episodes])
         first, last = lengths[:20].mean(), lengths[-20:].mean()

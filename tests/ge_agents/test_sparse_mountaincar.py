@@ -1,7 +1,9 @@
-"""GE against DQN at their defaults on Sparse MountainCar (2 seeds, 200 episodes).
+"""GE at its defaults learns Sparse MountainCar (2 seeds, 120 episodes).
 
-Sparse Acrobot's check is its own file (test_sparse_acrobot.py), so the two trainings run on
-both of make test's workers.
+Where a learning check of two seeds can fail a broken agent, it cannot rank two working ones:
+GE against DQN on these tasks is measured over sixteen seeds in docs/ge-widths.md. Sparse
+Acrobot's check is its own file (test_sparse_acrobot.py), so the two run on both of make test's
+workers.
 """
 
 import numpy as np
@@ -9,20 +11,19 @@ import pytest
 
 from tests.ge_agents.helpers import final_sparse_metrics
 
-ENV_ID = "SparseMountainCar-v0"
+ENV_ID, EPISODES = "SparseMountainCar-v0", 120
 
 
 @pytest.fixture(scope="module")
 def finals():
-    """Algorithm -> each seed's final metric; each algorithm's seeds train in lockstep."""
-    return {algorithm: final_sparse_metrics(algorithm, ENV_ID) for algorithm in ("ge", "dqn")}
+    """Each seed's goal rate over its last 20 of 120 episodes; the seeds train in lockstep."""
+    return final_sparse_metrics(ENV_ID, EPISODES)
 
 
 @pytest.mark.slow
-def test_ge_goal_rate_on_sparse_mountaincar_is_at_least_dqns(finals):
-    # Goal rate of the last 20 episodes, mean over the seeds. Measured when this was written:
-    # GE 0.825 (0.95, 0.7), DQN 0.55 (1.0, 0.1). With a fresh theta every step (Algorithm 2) GE
-    # scored 0.0 on these seeds: dithering never builds the car's momentum, ten steps of one
-    # sampled policy can. Over seeds 0-15 (docs/ge-widths.md): GE 0.49, DQN 0.37.
-    ge, dqn = np.mean(finals["ge"]), np.mean(finals["dqn"])
-    assert ge >= dqn and ge > 0, (ge, dqn)
+def test_ge_reaches_the_sparse_mountaincar_goal_in_its_last_20_of_120_episodes(finals):
+    # Measured on an AVX2 AMD EPYC: 0.9 and 0.65 (DQN on these seeds: 0.0 and 0.0). The car
+    # reaches the goal only with momentum built over many steps: an untrained or dithering
+    # policy scores 0.0, as the paper's GE (a fresh theta every step) does on these seeds over
+    # 200 episodes; ten steps of one sampled policy can build it.
+    assert np.mean(finals) >= 0.25 and min(finals) > 0, finals

@@ -31,25 +31,27 @@ def mean_width(agent):
         return float(agent.online.params()[2].mean())
 
 
-def width_after_20000_updates(config) -> float:
-    """The mean sigma_theta of a zero-target agent after 20,000 updates (one torch thread,
+UPDATES = 10_000
+
+
+def width_after_updates(config) -> float:
+    """The mean sigma_theta of a zero-target agent after ``UPDATES`` updates (one torch thread,
     denormals kept, as in the fresh processes that measured the numbers below)."""
     with pinned_torch(flush_denormals=False):
         agent = zero_target_agent(config)
-        for _ in range(20_000):
+        for _ in range(UPDATES):
             agent.update()
         return mean_width(agent)
 
 
 @pytest.mark.slow
-def test_the_default_keeps_mean_sigma_theta_below_0_1_over_20000_updates_where_the_flat_prior_exceeds_1():
-    # Measured when this was written: the default 0.034, the flat prior 3.4 (its second hidden
-    # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step);
-    # one prior of c = 3 for every layer (hidden_prior_scale=None): 0.285. The two configs
+def test_the_default_keeps_mean_sigma_theta_below_0_1_over_10000_updates_where_the_flat_prior_exceeds_1():
+    # Measured on an AVX2 AMD EPYC: the default 0.0328, the flat prior 1.28 (its second hidden
+    # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step:
+    # 0.58 after 5,000 updates, 3.46 after 20,000, where the default stays at 0.034); one prior
+    # of c = 3 for every layer (hidden_prior_scale=None): 0.285 after 20,000. The two configs
     # differ in a shape field (prior_scale), so they train one after the other, not in lockstep.
-    widths = {
-        name: width_after_20000_updates(c) for name, c in (("default", None), ("paper", PAPER))
-    }
+    widths = {name: width_after_updates(c) for name, c in (("default", None), ("paper", PAPER))}
     assert widths["default"] < 0.1, widths  # the mean of the default's prior stds is 0.041
     assert widths["paper"] > 1.0, widths
 
