@@ -42,13 +42,15 @@ def process_pools_in_tests_marked_pool(request, monkeypatch):
             monkeypatch.setattr(module, name, pool)
 
 
-LONGEST_FILES = (  # seconds per file, measured on 2 cores (one per xdist worker)
-    "tests/ge_agents/test_actor_critic_learning.py",  # 170
-    "tests/ge_agents/test_sparse_mountaincar.py",  # 150
-    "tests/ge_agents/test_sparse_acrobot.py",  # 150
-    "tests/eval_protocols/test_demo.py",  # 145
-    "tests/ge_agents/test_reproducibility.py",  # 140
-    "tests/ge_agents/test_widths.py",  # 95
+LONGEST_FILES = (  # seconds per file, measured on 2 cores (one per xdist worker), longest first
+    "tests/ge_agents/test_reproducibility.py",  # 214
+    "tests/eval_protocols/test_demo.py",  # 171
+    "tests/ge_agents/test_actor_critic_learning.py",  # 124
+    "tests/ge_agents/test_sparse_acrobot.py",  # 119
+    "tests/ge_agents/test_sparse_mountaincar.py",  # 86
+    "tests/ge_agents/test_widths.py",  # 46
+    "tests/ge_agents/test_cli.py",  # 42
+    "tests/eval_protocols/test_runner.py",  # 40
 )
 
 
