@@ -75,19 +75,22 @@ def make_our_agent(name: str, env_id: str, kwargs: dict, seeds: int):
     return agent, envs
 
 
-def our_rate(agent, envs, steps: int) -> float:
-    """Env-steps/s (summed over seeds) of ``agent`` training on ``envs`` in lockstep."""
+def our_rate(agent, envs, steps: int, warmup: int = WARMUP) -> float:
+    """Env-steps/s (summed over seeds) of ``agent`` training on ``envs`` in lockstep.
+
+    Timed from 100 lockstep steps after ``warmup`` (the agent's ``learning_starts``) on.
+    """
     seeds, marks = len(envs), {}
 
     def stop() -> bool:
-        if agent.env_steps == WARMUP + 100:
+        if agent.env_steps == warmup + 100:
             marks["start"] = time.perf_counter()
-        return agent.env_steps >= WARMUP + 100 + steps // seeds
+        return agent.env_steps >= warmup + 100 + steps // seeds
 
     train_lockstep(
         agent, envs, list(range(seeds)), 10**9, lambda e: None, progress=False, stop=stop
     )
-    return (agent.env_steps - WARMUP - 100) * seeds / (time.perf_counter() - marks["start"])
+    return (agent.env_steps - warmup - 100) * seeds / (time.perf_counter() - marks["start"])
 
 
 def best_time(fn, calls: int = 50, rounds: int = 5) -> float:

@@ -10,6 +10,11 @@ summary JSON and sums the job times (one per lockstep batch, whose seeds share a
 Balance = sum of job times / (workers x wall): 1.0 when no worker ever waits. For comparison it
 replays the measured job times, longest first, through two schedules: one protocol after another
 (what four ``ge-eval run`` calls would do) and all jobs on one pool.
+
+Then, per job, its env-steps/s (seeds x lockstep steps / wall time, greedy episodes, recording
+and all) beside the bench's figure for the same agent and shape: the job's algorithm and config
+on the protocol's env with as many seeds, timed by ``bench/agents.py``'s loop in this process
+(training only). A ratio well below 1 is time a run spends beyond the training step.
 ``--scale quick`` checks the script in seconds; its jobs are too short to say much.
 """
 
@@ -23,7 +28,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import gymnasium as gym
+
+import ge_envs
+from bench.agents import our_rate
+from eval_protocols import spec
 from eval_protocols.cli import main as ge_eval
+from ge_agents import make_agent
 
 FIGURE2 = ("fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128")
 
@@ -40,6 +51,52 @@ def job_times(out: Path, names: tuple[str, ...]) -> dict[tuple[str, tuple[str, .
             summary = json.loads(path.read_text())
             times[(name, tuple(summary["lockstep_batch"]))] = summary["wall_s"]
     return times
+
+
+def job_rates(out: Path, names: tuple[str, ...]) -> list[dict]:
+    """Per lockstep batch: protocol, agent, algorithm, config, seeds and env-steps/s.
+
+    A batch's seeds step together until its last finishes, so its work is seeds x the lockstep
+    steps of its longest run (the last ``env_steps`` of its CSVs).
+    """
+    jobs = {}
+    for name in names:
+        for path in sorted((out / name / "runs").glob("*/seed-*.json")):
+            summary = json.loads(path.read_text())
+            batch = tuple(summary["lockstep_batch"])
+            rows = path.with_suffix(".csv").read_text().splitlines()
+            header = rows[0].split(",")
+            steps = int(rows[-1].split(",")[header.index("env_steps")])
+            job = jobs.setdefault((name, batch), {"protocol": name, "steps": 0, **summary})
+            job["steps"] = max(job["steps"], steps)
+    for job in jobs.values():
+        job["rate"] = len(job["lockstep_batch"]) * job["steps"] / job["wall_s"]
+    return list(jobs.values())
+
+
+def bench_rate(job: dict, steps: int) -> float:
+    """The bench's env-steps/s for the job's algorithm, config, env and number of seeds."""
+    protocol, seeds = spec.load(job["protocol"]), len(job["lockstep_batch"])
+    gym.register_envs(ge_envs)
+    envs = [gym.make(protocol.env_id, **protocol.env_kwargs) for _ in range(seeds)]
+    env, seed_list = envs[0], list(range(seeds))
+    agent = make_agent(
+        job["algorithm"], env.observation_space, env.action_space, job["config"], seed_list
+    )
+    warmup = job["resolved_config"]["learning_starts"]
+    return our_rate(agent, envs, steps * seeds, warmup)
+
+
+def compare_with_bench(out: Path, names: tuple[str, ...], steps: int) -> None:
+    """Print each job's env-steps/s beside the bench's for the same agent and shape."""
+    print("\n  job                                   seeds  run env-steps/s  bench  run/bench")
+    for job in sorted(job_rates(out, names), key=lambda j: -j["wall_s"]):
+        bench = bench_rate(job, steps)
+        label = f"{job['protocol']} {job['agent']}"
+        print(
+            f"  {label:37} {len(job['lockstep_batch']):5}  {job['rate']:14,.0f}  "
+            f"{bench:5,.0f}  {job['rate'] / bench:9.2f}"
+        )
 
 
 def makespan(times: list[float], workers: int) -> float:
@@ -77,6 +134,9 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     parser.add_argument("--out", type=Path, default=None, help="an empty results folder")
     parser.add_argument("--scale", default=None, help="a named scale, e.g. quick")
+    parser.add_argument(
+        "--bench-steps", type=int, default=2000, help="lockstep steps the bench times per job"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="figure2-") as scratch:
         out = args.out or Path(scratch)
@@ -89,6 +149,7 @@ def main() -> None:
         if status != 0:
             raise SystemExit(f"ge-eval run exited with status {status}")
         report(out, wall, args.jobs)
+        compare_with_bench(out, FIGURE2, args.bench_steps)
 
 
 if __name__ == "__main__":
