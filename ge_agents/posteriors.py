@@ -103,11 +103,37 @@ def softplus_value(rho: float) -> float:
     return rho if rho > SOFTPLUS_THRESHOLD else math.log1p(math.exp(rho))
 
 
+NARROW_OUTPUT = 4
+"""Widths up to which a weight gradient x^T dout is computed as (dout^T x)^T (``outer_sums``)."""
+
+
+def outer_sums(x: torch.Tensor, dout: torch.Tensor) -> torch.Tensor:
+    """x^T dout (S, in, out) for x (S, B, in) and dout (S, B, out); a transposed view if narrow.
+
+    The BLAS here takes 2-4x longer on (in, B) x (B, out) than on (out, B) x (B, in) when out
+    is a few actions and in a hidden layer, as in every output layer (``bench/products.py``),
+    so such a gradient is (dout^T x)^T. Each entry is a sum over B either way; on the default
+    shapes (100 hidden units, batch 64, 2 or 3 actions) the bits are the same, on some others
+    the BLAS sums in another order (float32 rounding).
+    """
+    if _narrow(x, dout):
+        return torch.bmm(dout.transpose(1, 2), x).transpose(1, 2)
+    return torch.bmm(x.transpose(1, 2), dout)
+
+
+def _narrow(x: torch.Tensor, dout: torch.Tensor) -> bool:
+    """Whether x^T dout is fastest as (dout^T x)^T: a few outputs, more inputs."""
+    return dout.shape[-1] <= NARROW_OUTPUT < x.shape[-1]
+
+
 def _linear_backward(
     x: torch.Tensor, dout: torch.Tensor, grad_weight: torch.Tensor, grad_bias: torch.Tensor
 ) -> None:
     """Write the gradients of x W + b, x^T dout and sum_B dout, into the given views."""
-    torch.bmm(x.transpose(1, 2), dout, out=grad_weight)
+    if _narrow(x, dout):
+        grad_weight.copy_(outer_sums(x, dout))
+    else:
+        torch.bmm(x.transpose(1, 2), dout, out=grad_weight)
     torch.sum(dout, dim=1, keepdim=True, out=grad_bias)
 
 
@@ -282,9 +308,7 @@ class GaussianLinear(DiracLinear):
         u = torch.mul(dout, eps).div_(std)
         _linear_backward(x, dout, grad_loc["weight_mu"], grad_loc["bias_mu"])
         weight_sigma, bias_sigma = scale["weight_sigma"], scale["bias_sigma"]
-        torch.mul(
-            torch.bmm(x_squared.transpose(1, 2), u), weight_sigma, out=grad_scale["weight_sigma"]
-        )
+        torch.mul(outer_sums(x_squared, u), weight_sigma, out=grad_scale["weight_sigma"])
         torch.mul(u.sum(dim=1, keepdim=True), bias_sigma, out=grad_scale["bias_sigma"])
         if not input_grad:
             return None
@@ -559,7 +583,7 @@ class GroupedLinear(DiracLinear):
         (grouped,) = saved
         grad_loc, _ = grads
         dout_grouped = self._by_group(dout)
-        grad_weight = torch.bmm(grouped.transpose(1, 2), dout_grouped)
+        grad_weight = outer_sums(grouped, dout_grouped)
         grad_loc["weight"].copy_(grad_weight.view_as(grad_loc["weight"]))
         torch.sum(dout, dim=1, keepdim=True, out=grad_loc["bias"])
         if not input_grad:

@@ -107,7 +107,7 @@ def small_float64_agent(name, float64=True):
     algorithm, config = SMALL_CONFIGS[name]
     env = gym.make("ChainMDP-v0", n=4)
     config = {
-        "hidden_sizes": (5, 3),
+        "hidden_sizes": (5, 6),  # 6 -> 2 actions: an output layer of narrow gradients (outer_sums)
         "batch_size": SMALL_BATCH,
         "learning_starts": 1,
         "entropy_scale": 0.5,  # large, so that the KL term's gradient counts in the check

@@ -6,12 +6,14 @@ from torch.nn import functional as F
 
 import ge_envs  # noqa: F401
 from ge_agents.posteriors import (
+    NARROW_OUTPUT,
     DiracLinear,
     FactorizedLinear,
     GaussianLinear,
     GroupedLinear,
     IndependentLinear,
     Noise,
+    outer_sums,
     softplus,
 )
 from tests.ge_agents.helpers import SMALL_BATCH, SMALL_CONFIGS, SMALL_SEEDS, small_float64_agent
@@ -183,3 +185,16 @@ def test_the_in_place_softplus_is_torchs_up_to_rounding_and_rho_itself_above_20(
     out = torch.empty_like(rho)
     torch.testing.assert_close(softplus(rho, out=out), F.softplus(rho), rtol=2e-7, atol=0)
     assert torch.equal(out[rho > 20], rho[rho > 20])
+
+
+@pytest.mark.parametrize("shape", [(100, 2), (100, 3), (6, 2), (100, 20), (2, 100)])
+def test_a_weight_gradient_is_x_transpose_dout_whichever_way_it_is_multiplied(shape):
+    n_in, n_out = shape
+    generator = torch.Generator().manual_seed(0)
+    x, dout = (torch.randn(3, 64, n, generator=generator) for n in shape)
+    sums, direct = outer_sums(x, dout), torch.bmm(x.transpose(1, 2), dout)
+    narrow = n_out <= NARROW_OUTPUT < n_in
+    assert sums.is_contiguous() != narrow  # a narrow one is (dout^T x)^T, a transposed view
+    if shape in ((100, 2), (100, 3)):  # the default networks' output layers: the same bits
+        assert torch.equal(sums, direct)
+    torch.testing.assert_close(sums, direct, rtol=1e-6, atol=1e-5)
