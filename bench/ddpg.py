@@ -1,7 +1,7 @@
 """DDPG throughput: Stable-Baselines3's DDPG against our three variants, in one process.
 
     pip install -c constraints.txt -e '.[bench]'
-    python bench/ddpg.py [--steps N] [--seeds 1 8]
+    python -m bench.ddpg [--steps N] [--seeds 1 8]
 
 Every agent trains on InvertedPendulum-v5 with 2 x 100 ReLU MLPs for actor and critic, batch
 64, one gradient step per env step, Adam at 1e-3 for actor and critic, tau 0.005 and Gaussian

@@ -1,6 +1,6 @@
 """The full Figure 5 grid (GE's rho x sigma on Sparse CartPole) as one ``ge-eval run``.
 
-    python bench/fig5.py [--jobs K] [--out DIR] [--scale quick]
+    python -m bench.fig5 [--jobs K] [--out DIR] [--scale quick]
 
 Runs fig5-ge-hparams-sparse-cartpole (16 grid points x 5 seeds, 10 iterations of 20 episodes)
 on ``--jobs`` workers (default: the cores) into an empty ``--out`` folder (default: a temporary

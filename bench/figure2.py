@@ -1,6 +1,6 @@
 """The whole of Figure 2 as one ``ge-eval run`` on all cores; prints the wall time and balance.
 
-    python bench/figure2.py [--jobs K] [--out DIR] [--scale quick]
+    python -m bench.figure2 [--jobs K] [--out DIR] [--scale quick]
 
 Runs fig2a-chain-n10, fig2b-chain-n50, fig2c-chain-n100 and fig2d-visits-n128 (full scale: about
 20 minutes on 2 cores) on one pool of ``--jobs`` workers (default: the cores), longest expected

@@ -1,35 +1,22 @@
 """A weight gradient x^T dout two ways, on the layer shapes of the package's networks.
 
-    python bench/products.py
+    python -m bench.products
 
 For x (S, 64, in) and dout (S, 64, out), ``torch.bmm(x^T, dout)`` and ``torch.bmm(dout^T, x)^T``
 are the same sums (the script says whether the bits agree: on most shapes, not all), but this
 machine's BLAS is several times slower on the first when ``out`` is a few actions: the output
 layers, whose gradient ``ge_agents.posteriors.outer_sums`` therefore takes the second way.
-Best of 5 rounds of the mean over 200 calls, one torch thread.
+Best of 5 rounds of the mean over 50 calls, one torch thread.
 """
 
 from __future__ import annotations
 
-import time
-
 import torch
+
+from bench.agents import best_time
 
 SHAPES = [(100, 2), (100, 3), (100, 20), (100, 100), (2, 100)]  # (in, out)
 SEEDS = [1, 4, 8]
-
-
-def best_time(fn, calls: int = 200, rounds: int = 5) -> float:
-    """Best over ``rounds`` of the mean seconds per call of ``fn``, after a warm-up."""
-    for _ in range(20):
-        fn()
-    best = float("inf")
-    for _ in range(rounds):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / calls)
-    return best
 
 
 def main() -> None:
