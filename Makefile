@@ -26,11 +26,14 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/cffconvert --validate -i CITATION.cff
 
-# Two workers, one per core, each test file on one worker (its module fixtures computed once);
+# Two workers, one per core, each test file on one worker (its module fixtures computed once),
+# handed out in collection order (tests/conftest.py puts the longest files first; by default
+# xdist would order files by their number of tests, leaving one-test trainings for the end);
 # then, in one process, the tests marked pool, which start worker processes of their own. pytest
 # exits 5 when it selects no test: an error in either run, as the pool run always has some.
 test: lint docs
-	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -n 2 --dist loadfile -m "not pool"
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder \
+	  -m "not pool"
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -p no:xdist -m pool || { status=$$?; \
 	  test $$status -ne 5 || echo "make test: no test is marked pool; the pool run needs some" >&2; \
 	  exit $$status; }

@@ -56,7 +56,8 @@ LONGEST_FILES = (  # seconds per file, measured on 2 cores (one per xdist worker
 
 def pytest_collection_modifyitems(config, items):
     """The longest files first, so both of make test's workers start on one and neither is
-    left finishing a long file alone at the end (xdist hands out files in collection order).
+    left finishing a long file alone at the end (make test asks xdist to hand out files in
+    collection order: ``--no-loadscope-reorder``).
     """
     rank = {path: i for i, path in enumerate(LONGEST_FILES)}
     root = config.rootpath
