@@ -22,18 +22,19 @@ from __future__ import annotations
 
 import argparse
 import heapq
-import json
 import os
 import tempfile
 import time
 from pathlib import Path
 
 import gymnasium as gym
+import pandas as pd
 
 import ge_envs
 from bench.agents import our_rate
 from eval_protocols import spec
 from eval_protocols.cli import main as ge_eval
+from eval_protocols.results import load_summaries
 from ge_agents import make_agent
 
 FIGURE2 = ("fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128")
@@ -45,30 +46,27 @@ def job_times(out: Path, names: tuple[str, ...]) -> dict[tuple[str, tuple[str, .
     Batch-mates (one job, perhaps of several grid points) write the same ``wall_s`` and
     ``lockstep_batch``, so each batch counts once.
     """
-    times = {}
-    for name in names:
-        for path in sorted((out / name / "runs").glob("*/seed-*.json")):
-            summary = json.loads(path.read_text())
-            times[(name, tuple(summary["lockstep_batch"]))] = summary["wall_s"]
-    return times
+    return {
+        (name, tuple(summary["lockstep_batch"])): summary["wall_s"]
+        for name in names
+        for summary in load_summaries(out / name).values()
+    }
 
 
 def job_rates(out: Path, names: tuple[str, ...]) -> list[dict]:
     """Per lockstep batch: protocol, agent, algorithm, config, seeds and env-steps/s.
 
     A batch's seeds step together until its last finishes, so its work is seeds x the lockstep
-    steps of its longest run (the last ``env_steps`` of its CSVs).
+    steps of its longest run (its runs' last ``env_steps``).
     """
     jobs = {}
     for name in names:
-        for path in sorted((out / name / "runs").glob("*/seed-*.json")):
-            summary = json.loads(path.read_text())
-            batch = tuple(summary["lockstep_batch"])
-            rows = path.with_suffix(".csv").read_text().splitlines()
-            header = rows[0].split(",")
-            steps = int(rows[-1].split(",")[header.index("env_steps")])
-            job = jobs.setdefault((name, batch), {"protocol": name, "steps": 0, **summary})
-            job["steps"] = max(job["steps"], steps)
+        for (label, seed), summary in load_summaries(out / name).items():
+            rows = pd.read_csv(out / name / "runs" / label / f"seed-{seed}.csv")
+            job = jobs.setdefault(
+                (name, tuple(summary["lockstep_batch"])), {"protocol": name, "steps": 0, **summary}
+            )
+            job["steps"] = max(job["steps"], int(rows["env_steps"].max()))
     for job in jobs.values():
         job["rate"] = len(job["lockstep_batch"]) * job["steps"] / job["wall_s"]
     return list(jobs.values())

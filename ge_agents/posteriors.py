@@ -107,8 +107,12 @@ NARROW_OUTPUT = 4
 """Widths up to which a weight gradient x^T dout is computed as (dout^T x)^T (``outer_sums``)."""
 
 
-def outer_sums(x: torch.Tensor, dout: torch.Tensor) -> torch.Tensor:
-    """x^T dout (S, in, out) for x (S, B, in) and dout (S, B, out); a transposed view if narrow.
+def outer_sums(
+    x: torch.Tensor, dout: torch.Tensor, out: torch.Tensor | None = None
+) -> torch.Tensor:
+    """x^T dout (S, in, out) for x (S, B, in) and dout (S, B, out), into ``out`` if given.
+
+    Without ``out`` a narrow one is returned as a transposed view.
 
     The BLAS here takes 2-4x longer on (in, B) x (B, out) than on (out, B) x (B, in) when out
     is a few actions and in a hidden layer, as in every output layer (``bench/products.py``),
@@ -116,24 +120,17 @@ def outer_sums(x: torch.Tensor, dout: torch.Tensor) -> torch.Tensor:
     shapes (100 hidden units, batch 64, 2 or 3 actions) the bits are the same, on some others
     the BLAS sums in another order (float32 rounding).
     """
-    if _narrow(x, dout):
-        return torch.bmm(dout.transpose(1, 2), x).transpose(1, 2)
-    return torch.bmm(x.transpose(1, 2), dout)
-
-
-def _narrow(x: torch.Tensor, dout: torch.Tensor) -> bool:
-    """Whether x^T dout is fastest as (dout^T x)^T: a few outputs, more inputs."""
-    return dout.shape[-1] <= NARROW_OUTPUT < x.shape[-1]
+    if dout.shape[-1] <= NARROW_OUTPUT < x.shape[-1]:
+        sums = torch.bmm(dout.transpose(1, 2), x).transpose(1, 2)
+        return sums if out is None else out.copy_(sums)
+    return torch.bmm(x.transpose(1, 2), dout, out=out)
 
 
 def _linear_backward(
     x: torch.Tensor, dout: torch.Tensor, grad_weight: torch.Tensor, grad_bias: torch.Tensor
 ) -> None:
     """Write the gradients of x W + b, x^T dout and sum_B dout, into the given views."""
-    if _narrow(x, dout):
-        grad_weight.copy_(outer_sums(x, dout))
-    else:
-        torch.bmm(x.transpose(1, 2), dout, out=grad_weight)
+    outer_sums(x, dout, out=grad_weight)
     torch.sum(dout, dim=1, keepdim=True, out=grad_bias)
 
 

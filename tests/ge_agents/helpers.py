@@ -277,13 +277,13 @@ def unlucky_seeds(algorithm, n, count):
 SPARSE_SEEDS, SPARSE_WINDOW = [0, 1], 20
 
 
-def final_sparse_metrics(env_id, episodes, algorithm="ge"):
-    """Each seed's mean paper metric over its last 20 of ``episodes`` training episodes.
+def final_sparse_metrics(env_id, episodes):
+    """GE's mean paper metric per seed over its last 20 of ``episodes`` training episodes.
 
-    ``algorithm`` at its defaults, seeds 0 and 1 in lockstep, denormals flushed as ge-train
-    and ge-eval flush them.
+    GE at its defaults, seeds 0 and 1 in lockstep, denormals flushed as ge-train and ge-eval
+    flush them.
     """
-    runs = train_seeds(algorithm, env_id, SPARSE_SEEDS, episodes, flush_denormals=True)
+    runs = train_seeds("ge", env_id, SPARSE_SEEDS, episodes, flush_denormals=True)
     finals = []
     for run in runs.values():
         last = run.train[-SPARSE_WINDOW:]
