@@ -208,13 +208,10 @@ def test_cli_errors_have_no_traceback_in_a_fresh_process(write_protocol, tmp_pat
 
 
 @pytest.mark.parametrize("command", ["list", "run", "plot", "report"])
-def test_every_command_has_help(command):
-    result = subprocess.run(
-        [sys.executable, "-m", "eval_protocols.cli", command, "--help"],
-        capture_output=True,
-        text=True,
-    )
-    assert result.returncode == 0 and "usage: ge-eval" in result.stdout
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0 and "usage: ge-eval" in capsys.readouterr().out
 
 
 def test_list_prints_one_line_per_builtin_protocol(capsys):

@@ -58,7 +58,22 @@ def test_ge_train_on_the_chain_writes_csvs_agents_and_a_summary_per_seed(tmp_pat
         (["ge", "InvertedPendulum-v5"], "allowed: ddpg, ddpg-noisynet, ddpg-ge"),
     ],
 )
-def test_bad_arguments_exit_non_zero_with_one_line_and_no_traceback(argv, message, tmp_path):
+def test_bad_arguments_exit_non_zero_with_one_line_and_no_traceback(
+    argv, message, tmp_path, capsys
+):
+    try:  # argparse's own errors exit; the others are main's return value
+        status = main([*argv, "--out", str(tmp_path)])
+    except SystemExit as exit_:
+        status = exit_.code
+    out, err = capsys.readouterr()
+    assert status == 2
+    assert out == ""
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert message in err
+
+
+@pytest.mark.parametrize("argv", [["c52", "ChainMDP-v0"], ["ge", "ChainMDP-v0", "--seeds", "x"]])
+def test_a_bad_argument_exits_2_with_one_line_in_a_fresh_process(argv, tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "ge_agents.cli", *argv, "--out", str(tmp_path)],
         capture_output=True,
@@ -67,7 +82,6 @@ def test_bad_arguments_exit_non_zero_with_one_line_and_no_traceback(argv, messag
     assert result.returncode == 2
     assert result.stdout == ""
     assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
-    assert message in result.stderr
 
 
 @pytest.mark.parametrize(
