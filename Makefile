@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo envs test lint docs bench clean
+.PHONY: demo envs test lint docs bench reproduce reproduce-check clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -54,6 +54,19 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
 	$(BIN)/python bench/envs.py
 	$(BIN)/python bench/agents.py
+
+# REPRODUCTION.md: reproduce reruns every protocol it reports (hours: see its sections' wall
+# times) into results/, writes their reference files into the package and recomputes the
+# report's tables and figures; reproduce-check only recomputes them from the shipped files.
+REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2c-chain-n100 fig2d-visits-n128
+
+reproduce: $(STAMP)
+	$(BIN)/ge-eval run $(REPRODUCED) --out results --jobs 2
+	for p in $(REPRODUCED); do $(BIN)/ge-eval reference results/$$p --out eval_protocols/reference || exit 1; done
+	$(BIN)/ge-eval reproduction REPRODUCTION.md --write
+
+reproduce-check: $(STAMP)
+	$(BIN)/ge-eval reproduction REPRODUCTION.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -7,6 +7,7 @@
     ge-eval report DIR/<protocol> [--reference NAME]
     ge-eval reference DIR/<protocol> [--out OUT]
     ge-eval aggregate DIR [DIR ...] [--figure PATH]
+    ge-eval reproduction [REPORT] [--write]
 
 A bad protocol or argument exits with status 2 and one line naming the problem; a sweep in
 which some run failed exits with status 1 after finishing the others. Several protocols in one
@@ -139,7 +140,40 @@ def build_parser() -> Parser:
         default=Path("reference"),
         help="writes OUT/<protocol>/<agent>.json.gz (default reference)",
     )
+    reproduction = commands.add_parser(
+        "reproduction",
+        help="check (or rewrite) a reproduction report's generated tables and figures against "
+        "the reference files they come from",
+    )
+    reproduction.add_argument(
+        "report",
+        type=Path,
+        nargs="?",
+        default=Path("REPRODUCTION.md"),
+        help="the markdown report (default REPRODUCTION.md)",
+    )
+    reproduction.add_argument(
+        "--write", action="store_true", help="rewrite its blocks and figures instead of checking"
+    )
     return parser
+
+
+def _reproduction(args: argparse.Namespace) -> int:
+    from eval_protocols import reproduction
+
+    if args.write:
+        print(f"{args.report}: {reproduction.write(args.report)} blocks written")
+        return 0
+    problems = reproduction.check(args.report)
+    for problem in problems:
+        print(f"ge-eval: {problem}", file=sys.stderr)
+    if problems:
+        print(
+            f"ge-eval: ge-eval reproduction {args.report} --write recomputes them", file=sys.stderr
+        )
+        return 1
+    print(f"{args.report}: every generated table and figure matches its reference files")
+    return 0
 
 
 def _check_out_folder(out: Path, protocols) -> None:
@@ -237,6 +271,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "run":
             return _run(args, argv)
+        if args.command == "reproduction":
+            return _reproduction(args)
         if args.command == "aggregate":
             from eval_protocols.aggregate import aggregate
 

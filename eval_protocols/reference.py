@@ -6,10 +6,11 @@ what the report, the plots and the aggregate scores read of that agent's runs, a
 - ``task``, ``budget``, ``window``, ``seeds``, ``seed_schedule``: what the runs ran under, which
   a comparison must match;
 - ``runs``: per seed, its summary (algorithm, the config as it ran, the derived seeds,
-  ``initial_greedy_reaches``, wall time, library versions) and its episodes as columns: each
-  training episode's metric and env steps (episode ``e`` of iteration
-  ``e // episodes_per_iteration``), and each greedy episode's training-episode number, metric
-  and env steps.
+  ``initial_greedy_reaches``, the lockstep batch it trained in and that batch's wall time,
+  library versions) and its episodes as columns: each training episode's metric and env steps
+  (episode ``e`` of iteration ``e // episodes_per_iteration``), and each greedy episode's
+  training-episode number, metric and env steps; for a protocol that records state visits,
+  ``visits`` too: per training episode of the visits file, the states it visited (1 to N).
 
 Return and length are left out: every figure and table reads the paper's metric. A file of a
 600-episode Figure 2 agent, 5 seeds, is a few kB.
@@ -28,9 +29,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from eval_protocols.results import RESULT_COLUMNS, load_results, load_summaries
+from eval_protocols.results import RESULT_COLUMNS, load_results, load_sidecars, load_summaries
 from eval_protocols.seeds import SCHEDULE_VERSION, schedule_versions, task_key
 from ge_agents.training import write_atomic
 
@@ -45,6 +47,7 @@ SUMMARY_FIELDS = (
     "eval_env_seed",
     "agent_seed",
     "initial_greedy_reaches",
+    "lockstep_batch",
     "wall_s",
     "versions",
 )
@@ -66,10 +69,21 @@ def experiment(protocol, seed_schedule: Any = SCHEDULE_VERSION) -> dict[str, Any
     }
 
 
-def _run_record(rows: pd.DataFrame, summary: dict) -> dict[str, Any]:
+def _visited(visits: pd.DataFrame) -> dict[str, list]:
+    """A run's visits rows (episode, s1..sN of 0/1) as episodes and their visited states."""
+    states = [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
+    visits = visits.sort_values("episode")
+    return {
+        "episode": visits["episode"].astype(int).tolist(),
+        "states": [[int(c[1:]) for c in states if row[c]] for _, row in visits.iterrows()],
+        "num_states": len(states),
+    }
+
+
+def _run_record(rows: pd.DataFrame, summary: dict, visits: pd.DataFrame) -> dict[str, Any]:
     train = rows[rows["phase"] == "train"].sort_values("episode")
     evals = rows[rows["phase"] == "eval"]
-    return {
+    record = {
         "seed": int(rows["seed"].iloc[0]),
         "summary": {key: summary.get(key) for key in SUMMARY_FIELDS},
         "train": {
@@ -82,6 +96,9 @@ def _run_record(rows: pd.DataFrame, summary: dict) -> dict[str, Any]:
             "env_steps": evals["env_steps"].astype(int).tolist(),
         },
     }
+    if not visits.empty:
+        record["visits"] = _visited(visits)
+    return record
 
 
 def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
@@ -91,6 +108,7 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
     never stands for fewer runs than it says.
     """
     frame, summaries = load_results(folder), load_summaries(folder)
+    visits = load_sidecars(folder, "visits")
     if {s.get("seed_schedule", 1) for s in summaries.values()} != {SCHEDULE_VERSION}:
         raise ValueError(f"{folder}: its runs are not of seed schedule {SCHEDULE_VERSION}")
     written = []
@@ -99,7 +117,7 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
         if missing:
             raise ValueError(f"{folder}: agent {label!r} has no finished run of seeds {missing}")
         runs = [
-            _run_record(run, summaries.get((label, int(seed)), {}))
+            _run_record(run, summaries.get((label, int(seed)), {}), _of_run(visits, label, seed))
             for seed, run in rows.groupby("seed", sort=True)
         ]
         record = {
@@ -118,14 +136,27 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
     return written
 
 
+def _of_run(sidecar: pd.DataFrame, label: str, seed) -> pd.DataFrame:
+    """One run's rows of a sidecar frame (``load_sidecars``), without agent and seed."""
+    if sidecar.empty:
+        return sidecar
+    rows = sidecar[(sidecar["agent"] == label) & (sidecar["seed"] == int(seed))]
+    return rows.drop(columns=["agent", "seed"])
+
+
 @dataclass(frozen=True)
 class Reference:
-    """The reference runs of one protocol: their rows as a results frame, and their summaries."""
+    """The reference runs of one protocol: their rows as a results frame, and their summaries.
+
+    ``visits`` holds their state visits as ``load_sidecars(folder, "visits")`` gives a results
+    folder's (agent, seed, episode, s1..sN of 0/1); empty when the protocol records none.
+    """
 
     name: str
     experiment: dict[str, Any]
     frame: pd.DataFrame
     summaries: dict[tuple[str, int], dict]
+    visits: pd.DataFrame
 
     @property
     def labels(self) -> list[str]:
@@ -184,7 +215,7 @@ def _rows(record: dict, run: dict) -> pd.DataFrame:
 def load_reference(name_or_path: str) -> Reference:
     """The reference runs of a shipped protocol (by name) or of a folder of reference files."""
     folder = _reference_folder(name_or_path)
-    frames, summaries, experiments = [], {}, {}
+    frames, visits, summaries, experiments = [], [], {}, {}
     for path in sorted(folder.glob(f"*{SUFFIX}")):
         record = json.loads(gzip.decompress(path.read_bytes()))
         if record.get("format") != REFERENCE_FORMAT:
@@ -196,11 +227,28 @@ def load_reference(name_or_path: str) -> Reference:
         for run in record["runs"]:
             frames.append(_rows(record, run))
             summaries[(record["agent"], run["seed"])] = run["summary"]
+            if "visits" in run:
+                visits.append(_visit_rows(record["agent"], run))
     first, *others = experiments.values()
     if any(other != first for other in others):
         raise ValueError(f"{folder}: its reference files ran different experiments")
     frame = pd.concat(frames, ignore_index=True)
-    return Reference(name_or_path, first, frame, summaries)
+    visited = pd.concat(visits, ignore_index=True) if visits else pd.DataFrame()
+    return Reference(name_or_path, first, frame, summaries, visited)
+
+
+def _visit_rows(label: str, run: dict) -> pd.DataFrame:
+    """One reference run's visits as a visits file's rows, with agent and seed in front."""
+    visits = run["visits"]
+    columns = [f"s{k}" for k in range(1, visits["num_states"] + 1)]
+    flags = np.zeros((len(visits["episode"]), len(columns)), dtype=int)
+    for row, states in enumerate(visits["states"]):
+        flags[row, np.asarray(states, dtype=int) - 1] = 1
+    frame = pd.DataFrame(flags, columns=columns)
+    frame.insert(0, "episode", visits["episode"])
+    frame.insert(0, "seed", run["seed"])
+    frame.insert(0, "agent", label)
+    return frame
 
 
 def check_comparable(folder: Path, protocol, reference: Reference) -> None:

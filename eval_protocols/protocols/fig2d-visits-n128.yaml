@@ -7,7 +7,7 @@ env: {id: ChainMDP-v0, kwargs: {n: 128}}
 agents:
   ge-paper: {algorithm: ge-paper}  # the paper's Algorithm 2: flat prior, sigma 0.1, theta drawn each step
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
-seeds: 5
+seeds: 20
 budget: {iterations: 1, episodes_per_iteration: 10}
 metrics: {window: 10, state_visits: true}
 scales:

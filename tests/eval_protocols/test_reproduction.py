@@ -1,0 +1,120 @@
+"""The reproduction report: its generated tables and figures are recomputed from reference files."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from eval_protocols import reproduction, spec
+from eval_protocols.cli import main
+from eval_protocols.reference import load_reference
+from eval_protocols.results import load_sidecars
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS
+
+ROOT = Path(__file__).resolve().parents[2]
+REPORT = """# A report
+
+Hand-written text around the generated blocks.
+
+<!-- reproduce: chain fig2a-chain-n10 ours=ge-paper -->
+<!-- /reproduce -->
+
+<!-- reproduce: cost fig2a-chain-n10 -->
+<!-- /reproduce -->
+
+<!-- reproduce: figure fig2a-chain-n10 figures/fig2a.png -->
+<!-- /reproduce -->
+"""
+
+
+def test_the_repository_report_matches_its_shipped_reference_files():
+    assert reproduction.check(ROOT / "REPRODUCTION.md") == []
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    """A small report of the shipped fig2a references, its blocks written."""
+    path = tmp_path_factory.mktemp("report") / "REPORT.md"
+    path.write_text(REPORT)
+    assert reproduction.write(path) == 3
+    return path
+
+
+def copy_of(written, tmp_path) -> Path:
+    shutil.copytree(written.parent, tmp_path / "copy")
+    return tmp_path / "copy" / written.name
+
+
+def test_written_blocks_pass_the_check_and_keep_the_text_around_them(written, capsys):
+    text = written.read_text()
+    assert text.startswith("# A report\n\nHand-written text around the generated blocks.\n")
+    assert "| `ge-paper` | 20 |" in text and "| `noisynet-ge` | 20 |" in text
+    assert "![the figure of this section](figures/fig2a.png)" in text
+    assert reproduction.check(written) == []
+    assert main(["reproduction", str(written)]) == 0
+    assert "every generated table and figure matches" in capsys.readouterr().out
+
+
+def test_a_number_changed_by_hand_fails_the_check_naming_its_block(written, tmp_path, capsys):
+    path = copy_of(written, tmp_path)
+    text = path.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `dqn` |"))
+    changed = row.replace("| 20 |", "| 21 |", 1)
+    path.write_text(text.replace(row, changed))
+    line = text[: text.index("<!-- reproduce: chain")].count("\n") + 1
+    assert reproduction.check(path) == [
+        f"REPORT.md line {line}: 'chain fig2a-chain-n10 ours=ge-paper' differs from its files"
+    ]
+    assert main(["reproduction", str(path)]) == 1
+    assert "--write recomputes them" in capsys.readouterr().err
+    assert main(["reproduction", str(path), "--write"]) == 0
+    assert reproduction.check(path) == []
+
+
+def test_a_figure_of_other_numbers_fails_the_check(written, tmp_path):
+    path = copy_of(written, tmp_path)
+    other = path.parent / "other.md"
+    other.write_text(
+        "<!-- reproduce: figure fig2b-chain-n50 figures/fig2a.png -->\n<!-- /reproduce -->\n"
+    )
+    reproduction.write(other)  # draws fig2b's curves over fig2a's PNG
+    (problem,) = reproduction.check(path)
+    assert problem.endswith(
+        "figures/fig2a.png is missing or plots other numbers than fig2a-chain-n10's files"
+    )
+    (path.parent / "figures" / "fig2a.png").unlink()
+    assert len(reproduction.check(path)) == 1
+
+
+def test_a_block_of_an_unknown_kind_names_the_allowed_ones(tmp_path):
+    path = tmp_path / "REPORT.md"
+    path.write_text("<!-- reproduce: curves fig2a-chain-n10 -->\n<!-- /reproduce -->\n")
+    with pytest.raises(
+        ValueError,
+        match="line 1: unknown block 'curves fig2a-chain-n10'; "
+        "allowed kinds: chain, visits, cost, figure",
+    ):
+        reproduction.check(path)
+
+
+def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_path):
+    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
+    assert main(["run", "fig2d-visits-n128", "--out", str(tmp_path), *run]) == 0
+    folder = tmp_path / "fig2d-visits-n128"
+    assert main(["reference", str(folder), "--out", str(tmp_path / "ref")]) == 0
+    reference = load_reference(str(tmp_path / "ref" / "fig2d-visits-n128"))
+    visits = load_sidecars(folder, "visits")
+    order = ["agent", "seed", "episode"]
+    got = reference.visits.sort_values(order).reset_index(drop=True)
+    assert got.equals(visits.sort_values(order).reset_index(drop=True))
+    protocol = spec.load("fig2d-visits-n128", scale="quick")
+    counts = reproduction.visited_states(reference, protocol.budget.episodes_per_iteration)
+    for agent, rows in visits.groupby("agent"):
+        states = {
+            seed: r.filter(regex=r"^s\d+$").to_numpy().any(axis=0).sum()
+            for seed, r in rows.groupby("seed")
+        }
+        assert counts[agent] == states
+    table = reproduction.visits_table(reference, protocol, "ge-paper")
+    assert table.splitlines()[2].startswith("| `ge-paper` | 2 |")
+    assert reference.summaries[("dqn", 0)]["lockstep_batch"] == ["dqn/seed-0", "dqn/seed-1"]
