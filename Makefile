@@ -63,6 +63,7 @@ REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2c-chain-n100 fig2d-visits-n128
 reproduce: $(STAMP)
 	$(BIN)/ge-eval run $(REPRODUCED) --out results --jobs 2
 	for p in $(REPRODUCED); do $(BIN)/ge-eval reference results/$$p --out eval_protocols/reference || exit 1; done
+	$(BIN)/python -m eval_protocols.bandit
 	$(BIN)/ge-eval reproduction REPRODUCTION.md --write
 
 reproduce-check: $(STAMP)

@@ -20,6 +20,8 @@ figures. The kinds of block:
   visited, with P(LABEL > agent) on that number, over the runs that were not lucky starts
   (Figure 2d).
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
+- ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
+  the shipped record of ``eval_protocols.bandit``'s study.
 - ``figure PROTOCOL PATH``: the protocol's curves (or, with visits, its visit frequencies)
   drawn to PATH (a PNG, relative to the report); the PNG carries a digest of the numbers it
   plots, which the check recomputes, so a figure is checked without comparing pixels.
@@ -245,10 +247,14 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
     numbers (None otherwise). With ``draw`` the figure is written instead of checked.
     """
     words, options = _arguments(block)
+    if block.kind == "bandit":
+        from eval_protocols import bandit
+
+        return bandit_table(bandit.read()), None
     if block.kind not in KINDS or not words:
         raise ValueError(
             f"line {block.line}: unknown block '{block.spec}'; allowed kinds: {', '.join(KINDS)} "
-            "followed by a protocol name"
+            "followed by a protocol name, or bandit"
         )
     name = words[0]
     reference, protocol = load_reference(name), spec.load(name)
@@ -274,7 +280,32 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
     return table(reference, protocol, options["ours"]), None
 
 
-KINDS = ("chain", "visits", "cost", "figure")
+KINDS = ("chain", "visits", "cost", "figure", "bandit")
+
+
+def bandit_table(record: dict) -> str:
+    """The ``bandit`` block: each agent's cumulative regret on each set of bandits.
+
+    From a bandit study's record (``eval_protocols.bandit``), with each mean over exact
+    Thompson sampling's on the same bandits.
+    """
+    horizon = record["horizon"]
+    lines = [
+        f"| bandits | agent | runs | cumulative regret over {horizon} pulls, mean [95% CI] "
+        "| over exact Thompson sampling's mean | q's std over the posterior's, median |",
+        "|---|---|---|---|---|---|",
+    ]
+    for bandits, agents in record["bandits"].items():
+        exact = np.mean(agents["exact Thompson sampling"]["regret"])
+        for agent, entry in agents.items():
+            regret = np.asarray(entry["regret"], dtype=float)
+            mean, low, high = (v[0] for v in mean_with_ci(regret[:, None]))
+            width = entry.get("width_ratio_median")
+            lines.append(
+                f"| {bandits} | {agent} | {len(regret)} | {_interval(mean, low, high, 1)} "
+                f"| {mean / exact:.2f} | {'-' if width is None else f'{width:.2f}'} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def check(path: Path) -> list[str]:

@@ -92,7 +92,7 @@ def test_a_block_of_an_unknown_kind_names_the_allowed_ones(tmp_path):
     with pytest.raises(
         ValueError,
         match="line 1: unknown block 'curves fig2a-chain-n10'; "
-        "allowed kinds: chain, visits, cost, figure",
+        "allowed kinds: chain, visits, cost, figure, bandit",
     ):
         reproduction.check(path)
 

@@ -5,10 +5,18 @@ import numpy as np
 import pytest
 
 import ge_envs  # noqa: F401
+from eval_protocols.bandit import (
+    EXAMPLE_MEANS,
+    RUNS,
+    SETTINGS,
+    SIGMA,
+    bandit_means,
+    exact_thompson_regret,
+    ge_regret,
+)
 from ge_agents import make_agent
-from ge_agents.config import softplus_inverse
 
-SIGMA, PULLS = 1.0, [50, 100, 200, 400]
+PULLS = [50, 100, 200, 400]
 
 
 @pytest.mark.slow
@@ -52,75 +60,7 @@ def test_fitting_ge_on_bandit_data_gives_the_conjugate_posterior(prior_scale):
         assert abs(means[arm] - posterior_mean) < 0.05 * posterior_std
 
 
-PRIOR_SCALE, RUNS, HORIZON = 3.0, 100, 300
-EXAMPLE_MEANS = [0.0, 0.5, 1.0]
-# The README's earlier example: one Adam step of 1e-2 per pull, from the 10th pull on.
-ONE_SMALL_STEP = {"learning_rate": 1e-2, "learning_starts": 10}
-# The README's example now: three Adam steps of 0.1 per pull, from the first pull on.
-THREE_LARGE_STEPS = {"learning_rate": 0.1, "learning_starts": 1}
-
-
-def exact_thompson_regret(means, seed=0):
-    """Cumulative regret of exact Thompson sampling over HORIZON pulls, one run per row of means.
-
-    GE's prior on the bias b_a = Q(a) is N(0, PRIOR_SCALE^2 / fan_in), fan_in = 1 (the
-    observation's size), and the noise SIGMA is known, so the posterior of arm a is
-    N(total_a / SIGMA^2 / precision_a, 1 / precision_a), precision_a = n_a / SIGMA^2
-    + 1 / PRIOR_SCALE^2.
-    """
-    rng = np.random.default_rng(seed)
-    runs, arms = means.shape
-    pulls, totals = np.zeros((runs, arms)), np.zeros((runs, arms))
-    regret, rows = np.zeros(runs), np.arange(runs)
-    for _ in range(HORIZON):
-        precision = pulls / SIGMA**2 + 1 / PRIOR_SCALE**2
-        arm = rng.normal(totals / SIGMA**2 / precision, precision**-0.5).argmax(axis=1)
-        pulls[rows, arm] += 1
-        totals[rows, arm] += rng.normal(means[rows, arm], SIGMA)
-        regret += means.max(axis=1) - means[rows, arm]
-    return regret
-
-
-def bandits(fixed_means):
-    """RUNS three-armed bandits, bandit i reset with seed i (which draws random means)."""
-    kwargs = {"means": fixed_means} if fixed_means else {"k": 3}
-    envs = [gym.make("GaussianBandit-v0", sigma=SIGMA, **kwargs) for _ in range(RUNS)]
-    obs = np.stack([env.reset(seed=seed)[0] for seed, env in enumerate(envs)])
-    return envs, obs
-
-
-def ge_regret(setting, steps_per_pull, fixed_means):
-    """GE's cumulative regret over HORIZON pulls, seeds 0..RUNS-1 in lockstep, each on a bandit.
-
-    Returns the regret per run and, per run and arm, q's std over the posterior's at the end.
-    """
-    envs, obs = bandits(fixed_means)
-    config = {
-        "hidden_sizes": (),
-        "sigma": SIGMA,
-        "prior_scale": PRIOR_SCALE,
-        "rho": softplus_inverse(1.0),
-        **setting,
-    }
-    agent = make_agent(
-        "ge", envs[0].observation_space, envs[0].action_space, config, seed=list(range(RUNS))
-    )
-    pulls, regret = np.zeros((RUNS, 3)), np.zeros(RUNS)
-    done = np.ones(RUNS, dtype=bool)
-    for _ in range(HORIZON):
-        arms = agent.act(obs)
-        rewards = np.zeros(RUNS)
-        for i, (env, arm) in enumerate(zip(envs, arms, strict=True)):
-            _, rewards[i], _, _, info = env.step(int(arm))
-            regret[i] += info["regret"]
-            env.reset()
-        pulls[np.arange(RUNS), arms] += 1
-        agent.observe(obs, arms, rewards, obs, done, ~done)
-        for _ in range(steps_per_pull):
-            agent.update()
-    stds = agent.online.params()[1][0]["bias_sigma"].detach().reshape(RUNS, 3).numpy()
-    posterior_stds = (pulls / SIGMA**2 + 1 / PRIOR_SCALE**2) ** -0.5
-    return regret, stds / posterior_stds
+ONE_SMALL_STEP, THREE_LARGE_STEPS = SETTINGS.values()
 
 
 @pytest.mark.parametrize("fixed_means", [EXAMPLE_MEANS, None], ids=["example-means", "random"])
@@ -146,10 +86,10 @@ def test_ge_regret_against_exact_thompson_sampling(fixed_means):
     uniform agent's regret on the example means is 150; an agent that lags as the first does,
     or does not learn, fails the last assert.
     """
-    means = np.stack([env.unwrapped.means for env in bandits(fixed_means)[0]])
+    means = bandit_means(RUNS, fixed_means)
     thompson = exact_thompson_regret(np.repeat(means, 10, axis=0))
-    slow, slow_widths = ge_regret(ONE_SMALL_STEP, 1, fixed_means)
-    fast, fast_widths = ge_regret(THREE_LARGE_STEPS, 3, fixed_means)
+    slow, slow_widths = ge_regret(*ONE_SMALL_STEP, fixed_means)
+    fast, fast_widths = ge_regret(*THREE_LARGE_STEPS, fixed_means)
     assert np.median(slow_widths) > 2.0
     assert abs(np.median(fast_widths) - 1.0) < 0.1
     assert slow.mean() > 3.0 * thompson.mean()
