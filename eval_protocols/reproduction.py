@@ -19,10 +19,13 @@ figures. The kinds of block:
 - ``visits PROTOCOL ours=LABEL``: per agent, how many states its first iteration's episodes
   visited, with P(LABEL > agent) on that number, over the runs that were not lucky starts
   (Figure 2d).
+- ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
+  of the first axis and a column per value of the second (Figure 5).
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
-- ``figure PROTOCOL PATH``: the protocol's curves (or, with visits, its visit frequencies)
+- ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies; with a
+  grid, its first grid agent's sensitivity)
   drawn to PATH (a PNG, relative to the report); the PNG carries a digest of the numbers it
   plots, which the check recomputes, so a figure is checked without comparing pixels.
 
@@ -206,12 +209,40 @@ def cost_line(reference: Reference) -> str:
     )
 
 
+def grid_table(reference: Reference, protocol, agent: str) -> str:
+    """The ``grid`` block: a grid agent's final windowed metric per point, mean [95% CI].
+
+    Rows are the values of the grid's first axis, columns those of its second (one column for
+    a grid of one axis).
+    """
+    axes = list(protocol.grid[agent])
+    values = [protocol.grid[agent][axis] for axis in axes]
+    finals = final_by_run(reference.frame, protocol.metrics.window)
+    cells = {}
+    for run in protocol.runs():
+        if run.agent == agent and run.label in finals:
+            mean, low, high = (v[0] for v in mean_with_ci(finals[run.label][:, None]))
+            cells[tuple(run.config[axis] for axis in axes)] = _interval(mean, low, high, 1)
+    columns = values[1] if len(axes) == 2 else [None]
+    header = [f"{axes[0]} \\ {axes[1]}" if len(axes) == 2 else axes[0]]
+    header += [f"{axes[1]} = {c:g}" for c in columns] if len(axes) == 2 else ["final metric"]
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    for row in values[0]:
+        keys = [(row, c) if len(axes) == 2 else (row,) for c in columns]
+        lines.append(f"| {row:g} | " + " | ".join(cells.get(k, "-") for k in keys) + " |")
+    runs = sorted({len(v) for k, v in finals.items() if k.startswith(f"{agent}__")})
+    seeds = "-".join(map(str, runs[:1] + runs[1:][-1:]))
+    return "\n".join(lines) + f"\n\n{seeds} seeds per grid point.\n"
+
+
 def _figure(reference: Reference, protocol):
     from eval_protocols import plots
 
     plots.sns.set_theme(style="whitegrid")
     if not reference.visits.empty:
         return plots.visits_figure(reference.visits, protocol)
+    for agent, axes in protocol.grid.items():  # a grid protocol: its first agent's sensitivity
+        return plots.sensitivity_figure(reference.frame, protocol, agent, list(axes))
     return plots.curves_figure(reference.frame, protocol)
 
 
@@ -274,13 +305,19 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
             problem = f"{words[1]} is missing or plots other numbers than {name}'s files"
         __import__("matplotlib.pyplot").pyplot.close(fig)
         return _figure_text(words[1]), problem
+    if block.kind == "grid":
+        if len(words) != 2 or words[1] not in protocol.grid:
+            raise ValueError(
+                f"line {block.line}: a grid block names a protocol and its grid agent"
+            )
+        return grid_table(reference, protocol, words[1]), None
     if "ours" not in options:
         raise ValueError(f"line {block.line}: a {block.kind} block needs ours=LABEL")
     table = chain_table if block.kind == "chain" else visits_table
     return table(reference, protocol, options["ours"]), None
 
 
-KINDS = ("chain", "visits", "cost", "figure", "bandit")
+KINDS = ("chain", "visits", "grid", "cost", "figure", "bandit")
 
 
 def bandit_table(record: dict) -> str:

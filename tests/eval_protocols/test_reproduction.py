@@ -8,7 +8,7 @@ import pytest
 from eval_protocols import reproduction, spec
 from eval_protocols.cli import main
 from eval_protocols.reference import load_reference
-from eval_protocols.results import load_sidecars
+from eval_protocols.results import load_results, load_sidecars
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -92,7 +92,7 @@ def test_a_block_of_an_unknown_kind_names_the_allowed_ones(tmp_path):
     with pytest.raises(
         ValueError,
         match="line 1: unknown block 'curves fig2a-chain-n10'; "
-        "allowed kinds: chain, visits, cost, figure, bandit",
+        "allowed kinds: chain, visits, grid, cost, figure, bandit",
     ):
         reproduction.check(path)
 
@@ -118,3 +118,20 @@ def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_p
     table = reproduction.visits_table(reference, protocol, "ge-paper")
     assert table.splitlines()[2].startswith("| `ge-paper` | 2 |")
     assert reference.summaries[("dqn", 0)]["lockstep_batch"] == ["dqn/seed-0", "dqn/seed-1"]
+
+
+def test_a_grid_table_has_a_row_per_rho_and_a_column_per_sigma_with_each_points_mean(tmp_path):
+    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
+    assert main(["run", "fig5-ge-hparams-sparse-cartpole", "--out", str(tmp_path), *run]) == 0
+    folder = tmp_path / "fig5-ge-hparams-sparse-cartpole"
+    assert main(["reference", str(folder), "--out", str(tmp_path / "ref")]) == 0
+    reference = load_reference(str(tmp_path / "ref" / folder.name))
+    protocol = spec.load("fig5-ge-hparams-sparse-cartpole", scale="quick")
+    lines = reproduction.grid_table(reference, protocol, "ge").splitlines()
+    assert lines[0] == "| rho \\ sigma | sigma = 1e-05 | sigma = 0.1 |"
+    assert [line.split(" | ")[0] for line in lines[2:4]] == ["| -7", "| -1"]
+    assert lines[-1] == "2 seeds per grid point."
+    finals = load_results(folder).query("phase == 'train'")
+    point = finals[finals["agent"] == "ge__rho=-1.0,sigma=0.1"]
+    mean = point.groupby("seed")["metric"].apply(lambda m: m.to_numpy()[-3:].mean()).mean()
+    assert lines[3].split(" | ")[2].startswith(f"{mean:.1f} [")
