@@ -230,8 +230,8 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
     for row in values[0]:
         keys = [(row, c) if len(axes) == 2 else (row,) for c in columns]
         lines.append(f"| {row:g} | " + " | ".join(cells.get(k, "-") for k in keys) + " |")
-    runs = sorted({len(v) for k, v in finals.items() if k.startswith(f"{agent}__")})
-    seeds = "-".join(map(str, runs[:1] + runs[1:][-1:]))
+    runs = sorted({len(v) for k, v in finals.items() if k.startswith(f"{agent}__")}) or [0]
+    seeds = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
     return "\n".join(lines) + f"\n\n{seeds} seeds per grid point.\n"
 
 
@@ -287,24 +287,13 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
             f"line {block.line}: unknown block '{block.spec}'; allowed kinds: {', '.join(KINDS)} "
             "followed by a protocol name, or bandit"
         )
-    name = words[0]
-    reference, protocol = load_reference(name), spec.load(name)
+    reference, protocol = load_reference(words[0]), spec.load(words[0])
     if block.kind == "cost":
         return cost_line(reference), None
     if block.kind == "figure":
         if len(words) != 2:
             raise ValueError(f"line {block.line}: a figure block names a protocol and a PNG path")
-        fig, path = _figure(reference, protocol), root / words[1]
-        digest = figure_digest(fig)
-        problem = None
-        if draw:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            metadata = {DIGEST_KEY: f"data sha256 {digest}", "Software": None}
-            fig.savefig(path, dpi=72, bbox_inches="tight", metadata=metadata)
-        elif _stored_digest(path) != digest:
-            problem = f"{words[1]} is missing or plots other numbers than {name}'s files"
-        __import__("matplotlib.pyplot").pyplot.close(fig)
-        return _figure_text(words[1]), problem
+        return _render_figure(reference, protocol, root, words[1], draw)
     if block.kind == "grid":
         if len(words) != 2 or words[1] not in protocol.grid:
             raise ValueError(
@@ -315,6 +304,22 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
         raise ValueError(f"line {block.line}: a {block.kind} block needs ours=LABEL")
     table = chain_table if block.kind == "chain" else visits_table
     return table(reference, protocol, options["ours"]), None
+
+
+def _render_figure(reference: Reference, protocol, root: Path, name: str, draw: bool):
+    """A figure block: its text, and the PNG drawn (``draw``) or its digest checked."""
+    import matplotlib.pyplot as plt
+
+    fig, path = _figure(reference, protocol), root / name
+    digest, problem = figure_digest(fig), None
+    if draw:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        metadata = {DIGEST_KEY: f"data sha256 {digest}", "Software": None}
+        fig.savefig(path, dpi=72, bbox_inches="tight", metadata=metadata)
+    elif _stored_digest(path) != digest:
+        problem = f"{name} is missing or plots other numbers than {protocol.name}'s files"
+    plt.close(fig)
+    return _figure_text(name), problem
 
 
 KINDS = ("chain", "visits", "grid", "cost", "figure", "bandit")
