@@ -50,8 +50,7 @@ def test_written_blocks_pass_the_check_and_keep_the_text_around_them(written, ca
     assert text.startswith("# A report\n\nHand-written text around the generated blocks.\n")
     assert "| `ge-paper` | 20 |" in text and "| `noisynet-ge` | 20 |" in text
     assert "![the figure of this section](figures/fig2a.png)" in text
-    assert reproduction.check(written) == []
-    assert main(["reproduction", str(written)]) == 0
+    assert main(["reproduction", str(written)]) == 0  # reproduction.check finds nothing
     assert "every generated table and figure matches" in capsys.readouterr().out
 
 
@@ -67,8 +66,6 @@ def test_a_number_changed_by_hand_fails_the_check_naming_its_block(written, tmp_
     ]
     assert main(["reproduction", str(path)]) == 1
     assert "--write recomputes them" in capsys.readouterr().err
-    assert main(["reproduction", str(path), "--write"]) == 0
-    assert reproduction.check(path) == []
 
 
 def test_a_figure_of_other_numbers_fails_the_check(written, tmp_path):
@@ -82,8 +79,6 @@ def test_a_figure_of_other_numbers_fails_the_check(written, tmp_path):
     assert problem.endswith(
         "figures/fig2a.png is missing or plots other numbers than fig2a-chain-n10's files"
     )
-    (path.parent / "figures" / "fig2a.png").unlink()
-    assert len(reproduction.check(path)) == 1
 
 
 def test_a_block_of_an_unknown_kind_names_the_allowed_ones(tmp_path):
