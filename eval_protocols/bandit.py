@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-SIGMA, PRIOR_SCALE, HORIZON, RUNS, THOMPSON_RUNS_PER_BANDIT = 1.0, 3.0, 300, 100, 10
+SIGMA, PRIOR_SCALE, HORIZON, RUNS, THOMPSON_RUNS_PER_BANDIT, ARMS = 1.0, 3.0, 300, 100, 10, 3
 EXAMPLE_MEANS = (0.0, 0.5, 1.0)
 SETTINGS = {
     # one Adam step of 1e-2 per pull from the 10th pull on: q lags the posterior
@@ -30,6 +30,7 @@ SETTINGS = {
     "three large steps per pull": ({"learning_rate": 0.1, "learning_starts": 1}, 3),
 }
 """Name -> (GE config overrides, gradient steps per pull)."""
+THOMPSON = "exact Thompson sampling"
 BANDIT_FILE = Path(__file__).parent / "reference" / "bandit-thompson.json.gz"
 
 
@@ -39,7 +40,7 @@ def bandits(runs: int, fixed_means: Sequence[float] | None):
 
     import ge_envs  # noqa: F401  (registers GaussianBandit-v0)
 
-    kwargs = {"means": list(fixed_means)} if fixed_means else {"k": 3}
+    kwargs = {"means": list(fixed_means)} if fixed_means else {"k": ARMS}
     envs = [gym.make("GaussianBandit-v0", sigma=SIGMA, **kwargs) for _ in range(runs)]
     obs = np.stack([env.reset(seed=seed)[0] for seed, env in enumerate(envs)])
     return envs, obs
@@ -91,7 +92,7 @@ def ge_regret(
     agent = make_agent(
         "ge", envs[0].observation_space, envs[0].action_space, config, seed=list(range(runs))
     )
-    pulls, regret = np.zeros((runs, 3)), np.zeros(runs)
+    pulls, regret = np.zeros((runs, ARMS)), np.zeros(runs)
     done = np.ones(runs, dtype=bool)
     for _ in range(horizon):
         arms = agent.act(obs)
@@ -104,13 +105,13 @@ def ge_regret(
         agent.observe(obs, arms, rewards, obs, done, ~done)
         for _ in range(steps_per_pull):
             agent.update()
-    stds = agent.online.params()[1][0]["bias_sigma"].detach().reshape(runs, 3).numpy()
+    stds = agent.online.params()[1][0]["bias_sigma"].detach().reshape(runs, ARMS).numpy()
     posterior_stds = (pulls / SIGMA**2 + 1 / PRIOR_SCALE**2) ** -0.5
     return regret, stds / posterior_stds
 
 
 def bandit_means(runs: int, fixed_means: Sequence[float] | None) -> np.ndarray:
-    """The arm means of the study's bandits, (runs, 3)."""
+    """The arm means of the study's bandits, (runs, ARMS)."""
     return np.stack([env.unwrapped.means for env in bandits(runs, fixed_means)[0]])
 
 
@@ -130,7 +131,7 @@ def study(runs: int = RUNS) -> dict:
     for name, fixed in (("example means [0, 0.5, 1]", EXAMPLE_MEANS), ("means ~ N(0, 1)", None)):
         means = bandit_means(runs, fixed)
         thompson = exact_thompson_regret(np.repeat(means, THOMPSON_RUNS_PER_BANDIT, axis=0))
-        entry = {"exact Thompson sampling": {"regret": thompson.round(6).tolist()}}
+        entry = {THOMPSON: {"regret": thompson.round(6).tolist()}}
         for setting, (config, steps) in SETTINGS.items():
             regret, widths = ge_regret(config, steps, fixed, runs)
             entry[f"GE, {setting}"] = {

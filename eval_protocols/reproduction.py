@@ -7,18 +7,17 @@ Each block opens with a comment saying what it shows and closes with ``<!-- /rep
     | agent | runs | lucky | ...
     <!-- /reproduce -->
 
-``check`` recomputes every block from the reference files (the shipped ones of a built-in
-protocol, or a folder of them) and returns those whose text differs, so a number edited by hand,
-or a reference file changed without its report, fails; ``write`` rewrites the blocks and their
-figures. The kinds of block:
+``check`` recomputes every block from the shipped reference files of its built-in protocol
+and returns those whose text differs, so a number edited by hand, or a reference file changed
+without its report, fails; ``write`` rewrites the blocks and their figures. The kinds of block:
 
 - ``chain PROTOCOL ours=LABEL``: per agent, its runs, the lucky starts among them (the untrained
   greedy policy already reaches the far end), how many of the others solved the chain, their
-  median episodes to solve, final windowed metric, IQM and P(LABEL > agent), all over the runs
-  that were not lucky starts.
+  median episodes to solve, final windowed metric and IQM, all over the runs that were not
+  lucky starts; and P(LABEL > agent) over the seeds on which neither was a lucky start.
 - ``visits PROTOCOL ours=LABEL``: per agent, how many states its first iteration's episodes
-  visited, with P(LABEL > agent) on that number, over the runs that were not lucky starts
-  (Figure 2d).
+  visited, over the runs that were not lucky starts, and P(LABEL > agent) on that number over
+  the seeds on which neither was (Figure 2d).
 - ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
   of the first axis and a column per value of the second (Figure 5).
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
@@ -26,8 +25,10 @@ figures. The kinds of block:
   the shipped record of ``eval_protocols.bandit``'s study.
 - ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies; with a
   grid, its first grid agent's sensitivity)
-  drawn to PATH (a PNG, relative to the report); the PNG carries a digest of the numbers it
-  plots, which the check recomputes, so a figure is checked without comparing pixels.
+  drawn to PATH (a PNG, relative to the report). The PNG carries a digest of what it plots (each
+  line's coordinates and label, the titles and axis labels; the bands derive from the same
+  runs), which the check recomputes: a figure is checked without comparing pixels, so another
+  matplotlib draws the same digest.
 
 Intervals are 95% bootstrap CIs with a fixed seed (``eval_protocols.metrics``), so the same
 files always give the same text.
@@ -42,11 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
-from eval_protocols import spec
+from eval_protocols import bandit, spec
+from eval_protocols.bandit import THOMPSON
 from eval_protocols.metrics import (
     aggregate_scores,
     episodes_to_solve,
     final_by_run,
+    final_scores,
     mean_with_ci,
     probability_of_improvement,
     solve_threshold,
@@ -73,7 +76,7 @@ class Block:
 
     @property
     def kind(self) -> str:
-        """What the block shows: its first word (``chain``, ``visits``, ``cost``, ``figure``)."""
+        """What the block shows: its first word (one of ``KINDS``)."""
         return self.spec.split()[0]
 
 
@@ -97,58 +100,86 @@ def _interval(point: float, low: float, high: float, digits: int = 2) -> str:
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def _lucky(reference: Reference, label: str, seed: int) -> bool:
-    return bool(reference.summaries[(label, seed)].get("initial_greedy_reaches"))
+def lucky_runs(reference: Reference) -> set[tuple[str, int]]:
+    """The (agent, seed) runs whose untrained greedy policy already solved the task."""
+    return {key for key, s in reference.summaries.items() if s.get("initial_greedy_reaches")}
 
 
-def _agents(reference: Reference, protocol) -> list[str]:
-    """The reference's labels in the protocol's order (its own order where it has no protocol)."""
+def _agents(reference: Reference, protocol, ours: str | None = None) -> list[str]:
+    """The reference's labels in the protocol's order; ``ours`` must be one of them."""
     ordered = [label for label in protocol.agents if label in reference.labels]
-    return ordered + [label for label in reference.labels if label not in ordered]
+    ordered += [label for label in reference.labels if label not in ordered]
+    if ours is not None and ours not in ordered:
+        raise ValueError(f"ours={ours}: not an agent of {protocol.name} ({', '.join(ordered)})")
+    return ordered
 
 
-def _improvement(ours: np.ndarray, theirs: np.ndarray) -> str:
-    if len(ours) == 0 or len(theirs) == 0:
+def _mean_cell(values: np.ndarray, digits: int = 2) -> str:
+    """Mean [95% CI] over runs, or '-' without runs."""
+    if len(values) == 0:
         return "-"
-    return _interval(*probability_of_improvement(ours[:, None], theirs[:, None]))
+    mean, low, high = (v[0] for v in mean_with_ci(np.asarray(values, dtype=float)[:, None]))
+    return _interval(mean, low, high, digits)
+
+
+def _probability_cell(ours: dict[int, float], theirs: dict[int, float], excluded: set) -> str:
+    """P(ours > theirs) [95% CI] over the seeds both ran and neither started lucky on."""
+    seeds = sorted(set(ours) & set(theirs) - excluded)
+    if not seeds:
+        return "-"
+    x = np.array([ours[s] for s in seeds])[:, None]
+    y = np.array([theirs[s] for s in seeds])[:, None]
+    return f"{_interval(*probability_of_improvement(x, y))}, {len(seeds)} seeds"
+
+
+def _by_seed(values: np.ndarray, seeds) -> dict[int, float]:
+    return dict(zip(map(int, seeds), values.tolist(), strict=True))
 
 
 def chain_table(reference: Reference, protocol, ours: str) -> str:
     """The ``chain`` block: per agent, lucky starts apart, the others' solves and scores."""
     train = reference.frame[reference.frame["phase"] == "train"]
     window, threshold = protocol.metrics.window, solve_threshold(protocol)
-    members = zip(train["agent"], train["seed"], strict=True)
-    plain = train[[not _lucky(reference, agent, seed) for agent, seed in members]]
-    finals = final_by_run(plain, window)
-    agents = _agents(reference, protocol)
-    scores = aggregate_scores({a: finals[a][:, None] for a in agents if a in finals})
+    agents, lucky = _agents(reference, protocol, ours), lucky_runs(reference)
+    finals, solves = {}, {}
+    for agent in agents:
+        rows = train[train["agent"] == agent]
+        seeds = sorted(rows["seed"].unique())
+        runs = [rows[rows["seed"] == s].sort_values("episode")["metric"].to_numpy() for s in seeds]
+        finals[agent] = _by_seed(final_scores(np.stack(runs), window), seeds)
+        solves[agent] = _by_seed(
+            np.array([episodes_to_solve(r, threshold, window) for r in runs]), seeds
+        )
+    plain = {a: {s: v for s, v in finals[a].items() if (a, s) not in lucky} for a in agents}
+    scores = aggregate_scores(
+        {a: np.array(list(v.values()))[:, None] for a, v in plain.items() if v}
+    )
     lines = [
         f"| agent | runs | lucky | solved, of the others | median episodes to solve "
-        f"| final windowed return, mean [95% CI] | IQM [95% CI] | P({ours} > agent) [95% CI] |",
+        f"| final windowed return, mean [95% CI] | IQM [95% CI] "
+        f"| P({ours} > agent) [95% CI], seeds neither started lucky on |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for agent in agents:
-        seeds = sorted(train.loc[train["agent"] == agent, "seed"].unique())
-        lucky = sum(_lucky(reference, agent, s) for s in seeds)
-        rows = plain[plain["agent"] == agent]
-        runs = [r.sort_values("episode")["metric"].to_numpy() for _, r in rows.groupby("seed")]
-        solves = [episodes_to_solve(r, threshold, window) for r in runs]
-        solved = [e for e in solves if not np.isnan(e)]
+        solved = [e for s, e in solves[agent].items() if s in plain[agent] and not np.isnan(e)]
         median = f"{np.median(solved):.0f}" if solved else "-"
-        if agent in finals:
-            mean, low, high = mean_with_ci(finals[agent][:, None])
-            final, iqm = _interval(mean[0], low[0], high[0]), _interval(*scores[agent]["iqm"])
-        else:
-            final = iqm = "-"
-        none = np.array([])
+        iqm = _interval(*scores[agent]["iqm"]) if agent in scores else "-"
         versus = (
-            "-" if agent == ours else _improvement(finals.get(ours, none), finals.get(agent, none))
+            "-"
+            if agent == ours
+            else _probability_cell(finals[ours], finals[agent], _seeds_of(lucky, ours, agent))
         )
         lines.append(
-            f"| `{agent}` | {len(seeds)} | {lucky} | {len(solved)}/{len(runs)} | {median} "
-            f"| {final} | {iqm} | {versus} |"
+            f"| `{agent}` | {len(finals[agent])} | {len(finals[agent]) - len(plain[agent])} "
+            f"| {len(solved)}/{len(plain[agent])} | {median} "
+            f"| {_mean_cell(list(plain[agent].values()))} | {iqm} | {versus} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _seeds_of(lucky: set[tuple[str, int]], *agents: str) -> set[int]:
+    """The seeds on which any of ``agents`` started lucky."""
+    return {seed for agent, seed in lucky if agent in agents}
 
 
 def visited_states(reference: Reference, episodes: int) -> dict[str, dict[int, int]]:
@@ -171,41 +202,46 @@ def visits_table(reference: Reference, protocol, ours: str) -> str:
     Over the runs that were not lucky starts (those walk to the far end at once).
     """
     episodes = protocol.budget.episodes_per_iteration
-    counts = visited_states(reference, episodes)
-    others = {
-        agent: np.array([n for seed, n in runs.items() if not _lucky(reference, agent, seed)])
-        for agent, runs in counts.items()
-    }
+    counts, lucky = visited_states(reference, episodes), lucky_runs(reference)
     lines = [
         f"| agent | runs | lucky | states visited in the first {episodes} episodes by the "
-        f"others, mean [95% CI] | median | P({ours} > agent) on states visited [95% CI] |",
+        f"others, mean [95% CI] | median | P({ours} > agent) on states visited [95% CI], seeds "
+        "neither started lucky on |",
         "|---|---|---|---|---|---|",
     ]
-    for agent in _agents(reference, protocol):
-        states = others[agent].astype(float)
-        visited = _interval(*(v[0] for v in mean_with_ci(states[:, None])), digits=1)
-        versus = "-" if agent == ours else _improvement(others[ours].astype(float), states)
-        lucky = len(counts[agent]) - len(states)
+    for agent in _agents(reference, protocol, ours):
+        others = [n for seed, n in counts[agent].items() if (agent, seed) not in lucky]
+        median = f"{np.median(others):.0f}" if others else "-"
+        versus = (
+            "-"
+            if agent == ours
+            else _probability_cell(counts[ours], counts[agent], _seeds_of(lucky, ours, agent))
+        )
         lines.append(
-            f"| `{agent}` | {len(counts[agent])} | {lucky} | {visited} "
-            f"| {np.median(states):.0f} | {versus} |"
+            f"| `{agent}` | {len(counts[agent])} | {len(counts[agent]) - len(others)} "
+            f"| {_mean_cell(others, digits=1)} | {median} | {versus} |"
         )
     return "\n".join(lines) + "\n"
 
 
 def cost_line(reference: Reference) -> str:
     """The ``cost`` block: runs, lockstep batches, their summed wall time, and the versions."""
-    batches = {}
+    batches, versions = {}, set()
     for (agent, seed), summary in reference.summaries.items():
         key = tuple(summary.get("lockstep_batch") or [f"{agent}/seed-{seed}"])
         batches[key] = summary.get("wall_s") or 0.0
-    versions = next(iter(reference.summaries.values())).get("versions") or {}
-    hours = sum(batches.values()) / 3600
-    runs = len(reference.summaries)
-    named = ", ".join(f"{k} {v}" for k, v in sorted(versions.items()))
+        versions.add(
+            ", ".join(f"{k} {v}" for k, v in sorted((summary.get("versions") or {}).items()))
+        )
+    named = (
+        "; ".join(sorted(versions))
+        if len(versions) == 1
+        else f"versions differ between runs: {' | '.join(sorted(versions))}"
+    )
     return (
-        f"{runs} runs in {len(batches)} lockstep batches, {hours:.2f} h of wall time summed "
-        f"over the batches (one core each); {named}.\n"
+        f"{len(reference.summaries)} runs in {len(batches)} lockstep batches, "
+        f"{sum(batches.values()) / 3600:.2f} h of wall time summed over the batches (one core "
+        f"each); {named}.\n"
     )
 
 
@@ -218,11 +254,11 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
     axes = list(protocol.grid[agent])
     values = [protocol.grid[agent][axis] for axis in axes]
     finals = final_by_run(reference.frame, protocol.metrics.window)
-    cells = {}
-    for run in protocol.runs():
-        if run.agent == agent and run.label in finals:
-            mean, low, high = (v[0] for v in mean_with_ci(finals[run.label][:, None]))
-            cells[tuple(run.config[axis] for axis in axes)] = _interval(mean, low, high, 1)
+    cells = {
+        tuple(run.config[axis] for axis in axes): _mean_cell(finals[run.label], digits=1)
+        for run in protocol.runs()
+        if run.agent == agent and run.label in finals
+    }
     columns = values[1] if len(axes) == 2 else [None]
     header = [f"{axes[0]} \\ {axes[1]}" if len(axes) == 2 else axes[0]]
     header += [f"{axes[1]} = {c:g}" for c in columns] if len(axes) == 2 else ["final metric"]
@@ -235,26 +271,68 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
     return "\n".join(lines) + f"\n\n{seeds} seeds per grid point.\n"
 
 
+def bandit_table(record: dict) -> str:
+    """The ``bandit`` block: the study's setting, and each agent's cumulative regret.
+
+    From a bandit study's record (``eval_protocols.bandit``). Exact Thompson sampling's several
+    runs on one bandit are averaged first, so its CI, like GE's, is over bandits; each mean is
+    also given over exact Thompson sampling's on the same bandits.
+    """
+    horizon, per_bandit = record["horizon"], record["thompson_runs_per_bandit"]
+    lines = [
+        f"Reward noise {record['sigma']:g} (known), the prior N(0, {record['prior_scale']:g}^2) "
+        f"per arm, {horizon} pulls; GE: seed i on bandit i; exact Thompson sampling: "
+        f"{per_bandit} runs on each bandit, averaged.",
+        "",
+        f"| bandits | agent | bandits run | cumulative regret over {horizon} pulls, mean "
+        "[95% CI] | over exact Thompson sampling's mean | q's std over the posterior's, median |",
+        "|---|---|---|---|---|---|",
+    ]
+    for bandits, agents in record["bandits"].items():
+        regrets = {agent: np.asarray(e["regret"], dtype=float) for agent, e in agents.items()}
+        regrets[THOMPSON] = regrets[THOMPSON].reshape(-1, per_bandit).mean(axis=1)
+        for agent, regret in regrets.items():
+            width = agents[agent].get("width_ratio_median")
+            lines.append(
+                f"| {bandits} | {agent} | {len(regret)} | {_mean_cell(regret, digits=1)} "
+                f"| {regret.mean() / regrets[THOMPSON].mean():.2f} "
+                f"| {'-' if width is None else f'{width:.2f}'} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def _figure(reference: Reference, protocol):
+    """The protocol's figure: visit frequencies, a grid agent's sensitivity, or the curves."""
     from eval_protocols import plots
 
     plots.sns.set_theme(style="whitegrid")
     if not reference.visits.empty:
         return plots.visits_figure(reference.visits, protocol)
-    for agent, axes in protocol.grid.items():  # a grid protocol: its first agent's sensitivity
-        return plots.sensitivity_figure(reference.frame, protocol, agent, list(axes))
+    if protocol.grid:
+        agent, axes = next(iter(protocol.grid.items()))
+        fig = plots.sensitivity_figure(reference.frame, protocol, agent, list(axes))
+        if fig is None:
+            raise ValueError(f"{protocol.name}: no figure for a grid of {len(axes)} axes")
+        return fig
     return plots.curves_figure(reference.frame, protocol)
 
 
 def figure_digest(fig) -> str:
-    """sha256 of the numbers a figure plots: its lines' and filled areas' coordinates."""
+    """sha256 of what a figure plots: each line's coordinates and label, and its texts.
+
+    Coordinates are rounded to 9 decimals (and -0.0 made 0.0); the bands (filled areas) are
+    left out, as matplotlib's polygons for them may change between its versions, and they
+    derive from the same runs as the lines.
+    """
     digest = hashlib.sha256()
     for ax in fig.axes:
+        texts = [ax.get_title(), ax.get_xlabel(), ax.get_ylabel()]
+        digest.update("\n".join(texts).encode())
         for line in ax.lines:
-            digest.update(np.round(np.asarray(line.get_xydata(), dtype=float), 9).tobytes())
-        for collection in ax.collections:
-            for path in collection.get_paths():
-                digest.update(np.round(np.asarray(path.vertices, dtype=float), 9).tobytes())
+            digest.update(str(line.get_label()).encode())
+            xy = np.round(np.asarray(line.get_xydata(), dtype=float), 9) + 0.0
+            digest.update(xy.tobytes())
+    digest.update("\n".join(t.get_text() for t in fig.texts).encode())
     return digest.hexdigest()
 
 
@@ -269,41 +347,6 @@ def _stored_digest(path: Path) -> str | None:
         return None
     with Image.open(path) as image:
         return image.text.get(DIGEST_KEY, "").removeprefix("data sha256 ") or None
-
-
-def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
-    """A block's text recomputed, and for a figure whether its PNG's digest still holds.
-
-    Returns (text, problem): ``problem`` names a figure whose PNG is missing or plots other
-    numbers (None otherwise). With ``draw`` the figure is written instead of checked.
-    """
-    words, options = _arguments(block)
-    if block.kind == "bandit":
-        from eval_protocols import bandit
-
-        return bandit_table(bandit.read()), None
-    if block.kind not in KINDS or not words:
-        raise ValueError(
-            f"line {block.line}: unknown block '{block.spec}'; allowed kinds: {', '.join(KINDS)} "
-            "followed by a protocol name, or bandit"
-        )
-    reference, protocol = load_reference(words[0]), spec.load(words[0])
-    if block.kind == "cost":
-        return cost_line(reference), None
-    if block.kind == "figure":
-        if len(words) != 2:
-            raise ValueError(f"line {block.line}: a figure block names a protocol and a PNG path")
-        return _render_figure(reference, protocol, root, words[1], draw)
-    if block.kind == "grid":
-        if len(words) != 2 or words[1] not in protocol.grid:
-            raise ValueError(
-                f"line {block.line}: a grid block names a protocol and its grid agent"
-            )
-        return grid_table(reference, protocol, words[1]), None
-    if "ours" not in options:
-        raise ValueError(f"line {block.line}: a {block.kind} block needs ours=LABEL")
-    table = chain_table if block.kind == "chain" else visits_table
-    return table(reference, protocol, options["ours"]), None
 
 
 def _render_figure(reference: Reference, protocol, root: Path, name: str, draw: bool):
@@ -322,32 +365,53 @@ def _render_figure(reference: Reference, protocol, root: Path, name: str, draw: 
     return _figure_text(name), problem
 
 
-KINDS = ("chain", "visits", "grid", "cost", "figure", "bandit")
+KINDS = {  # kind -> (its words after the kind, its options)
+    "chain": ("PROTOCOL", "ours=LABEL"),
+    "visits": ("PROTOCOL", "ours=LABEL"),
+    "grid": ("PROTOCOL AGENT", ""),
+    "cost": ("PROTOCOL", ""),
+    "figure": ("PROTOCOL PATH", ""),
+    "bandit": ("", ""),
+}
 
 
-def bandit_table(record: dict) -> str:
-    """The ``bandit`` block: each agent's cumulative regret on each set of bandits.
+def _parsed(block: Block) -> tuple[list[str], dict[str, str]]:
+    """A block's words and options, checked against its kind's form (``ValueError`` if not)."""
+    words, options = _arguments(block)
+    form = KINDS.get(block.kind)
+    if (
+        form is None
+        or len(words) != len(form[0].split())
+        or set(options) != {o.split("=")[0] for o in form[1].split()}
+    ):
+        allowed = "; ".join(" ".join(filter(None, (k, *f))) for k, f in KINDS.items())
+        raise ValueError(f"line {block.line}: unknown block '{block.spec}'; the kinds: {allowed}")
+    return words, options
 
-    From a bandit study's record (``eval_protocols.bandit``), with each mean over exact
-    Thompson sampling's on the same bandits.
+
+def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
+    """A block's text recomputed, and for a figure whether its PNG's digest still holds.
+
+    Returns (text, problem): ``problem`` names a figure whose PNG is missing or plots other
+    numbers (None otherwise). With ``draw`` the figure is written instead of checked.
     """
-    horizon = record["horizon"]
-    lines = [
-        f"| bandits | agent | runs | cumulative regret over {horizon} pulls, mean [95% CI] "
-        "| over exact Thompson sampling's mean | q's std over the posterior's, median |",
-        "|---|---|---|---|---|---|",
-    ]
-    for bandits, agents in record["bandits"].items():
-        exact = np.mean(agents["exact Thompson sampling"]["regret"])
-        for agent, entry in agents.items():
-            regret = np.asarray(entry["regret"], dtype=float)
-            mean, low, high = (v[0] for v in mean_with_ci(regret[:, None]))
-            width = entry.get("width_ratio_median")
-            lines.append(
-                f"| {bandits} | {agent} | {len(regret)} | {_interval(mean, low, high, 1)} "
-                f"| {mean / exact:.2f} | {'-' if width is None else f'{width:.2f}'} |"
+    words, options = _parsed(block)
+    if block.kind == "bandit":
+        return bandit_table(bandit.read()), None
+    reference, protocol = load_reference(words[0]), spec.load(words[0])
+    if block.kind == "figure":
+        return _render_figure(reference, protocol, root, words[1], draw)
+    if block.kind == "grid":
+        if words[1] not in protocol.grid or len(protocol.grid[words[1]]) > 2:
+            raise ValueError(
+                f"line {block.line}: {words[1]!r} is not a grid agent of one or two axes of "
+                f"{protocol.name}"
             )
-    return "\n".join(lines) + "\n"
+        return grid_table(reference, protocol, words[1]), None
+    tables = {"chain": chain_table, "visits": visits_table}
+    if block.kind in tables:
+        return tables[block.kind](reference, protocol, options["ours"]), None
+    return cost_line(reference), None
 
 
 def check(path: Path) -> list[str]:
@@ -356,9 +420,8 @@ def check(path: Path) -> list[str]:
     One line each; an empty list: every number and figure holds.
     """
     path = Path(path)
-    text = path.read_text()
     problems = []
-    for block in blocks(text):
+    for block in blocks(path.read_text()):
         body, problem = render(block, path.parent, draw=False)
         if body != block.body:
             problems.append(

@@ -3,11 +3,12 @@
 import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from eval_protocols import reproduction, spec
 from eval_protocols.cli import main
-from eval_protocols.reference import load_reference
+from eval_protocols.reference import Reference, load_reference
 from eval_protocols.results import load_results, load_sidecars
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS
 
@@ -81,15 +82,60 @@ def test_a_figure_of_other_numbers_fails_the_check(written, tmp_path):
     )
 
 
-def test_a_block_of_an_unknown_kind_names_the_allowed_ones(tmp_path):
+@pytest.mark.parametrize("spec_", ["curves fig2a-chain-n10", "chain fig2a-chain-n10"])
+def test_a_block_of_an_unknown_kind_or_form_names_the_kinds(spec_, tmp_path):
     path = tmp_path / "REPORT.md"
-    path.write_text("<!-- reproduce: curves fig2a-chain-n10 -->\n<!-- /reproduce -->\n")
-    with pytest.raises(
-        ValueError,
-        match="line 1: unknown block 'curves fig2a-chain-n10'; "
-        "allowed kinds: chain, visits, grid, cost, figure, bandit",
-    ):
+    path.write_text(f"<!-- reproduce: {spec_} -->\n<!-- /reproduce -->\n")
+    with pytest.raises(ValueError) as error:
         reproduction.check(path)
+    assert str(error.value).startswith(f"line 1: unknown block '{spec_}'; the kinds: ")
+    assert "chain PROTOCOL ours=LABEL; visits PROTOCOL ours=LABEL; grid PROTOCOL AGENT" in str(
+        error.value
+    )
+
+
+def made_up_reference(frame: pd.DataFrame, lucky: set, visits=None) -> Reference:
+    summaries = {
+        (a, int(s)): {"initial_greedy_reaches": (a, s) in lucky}
+        for a, s in frame[["agent", "seed"]].drop_duplicates().itertuples(index=False)
+    }
+    return Reference("made-up", {}, frame.assign(phase="train"), summaries, visits)
+
+
+def test_a_chain_table_counts_lucky_starts_apart_and_compares_on_seeds_neither_was_lucky_on():
+    curves = {  # agent -> per seed, 60 episodes of return: seed 0 is a lucky start for both
+        "ge-paper": [[11.0] * 60, [0.0] * 30 + [11.0] * 30, [0.0] * 60],
+        "dqn": [[11.0] * 60, [0.5] * 60, [0.0] * 10 + [11.0] * 50],
+    }
+    frame = pd.DataFrame(
+        [
+            {"agent": agent, "seed": seed, "episode": e, "metric": m}
+            for agent, runs in curves.items()
+            for seed, run in enumerate(runs)
+            for e, m in enumerate(run)
+        ]
+    )
+    reference = made_up_reference(frame, {("ge-paper", 0), ("dqn", 0)})
+    table = reproduction.chain_table(reference, spec.load("fig2a-chain-n10"), "ge-paper")
+    rows = {line.split(" | ")[0]: line.split(" | ")[1:] for line in table.splitlines()[2:]}
+    # runs, lucky, solved of the others, median episode whose window of 20 first reaches 10
+    # (19 of 20 episodes at 11 make 10.45), final windowed return over the two others
+    assert rows["| `ge-paper`"][:5] == ["3", "1", "1/2", "48", "5.50 [0.00, 11.00]"]
+    assert rows["| `dqn`"][:4] == ["3", "1", "1/2", "28"]
+    # seeds 1 and 2: 11 > 0.5, 11 = 11 (a half), 0 < 0.5, 0 < 11
+    assert rows["| `dqn`"][6].startswith("0.38 [") and rows["| `dqn`"][6].endswith(", 2 seeds |")
+    with pytest.raises(ValueError, match="ours=mine: not an agent of fig2a-chain-n10"):
+        reproduction.chain_table(reference, spec.load("fig2a-chain-n10"), "mine")
+
+
+def test_visited_states_count_only_the_first_episodes():
+    visits = pd.DataFrame(
+        [[1, 1, 0, 0, 0], [1, 1, 1, 1, 1]], columns=["s1", "s2", "s3", "s4", "s5"]
+    ).assign(agent="ge-paper", seed=0, episode=[0, 1])
+    frame = pd.DataFrame({"agent": ["ge-paper"], "seed": [0], "episode": [0], "metric": [0.0]})
+    reference = made_up_reference(frame, set(), visits)
+    assert reproduction.visited_states(reference, 1) == {"ge-paper": {0: 2}}
+    assert reproduction.visited_states(reference, 2) == {"ge-paper": {0: 5}}
 
 
 def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_path):

@@ -10,6 +10,7 @@ from eval_protocols.bandit import (
     RUNS,
     SETTINGS,
     SIGMA,
+    THOMPSON_RUNS_PER_BANDIT,
     bandit_means,
     exact_thompson_regret,
     ge_regret,
@@ -87,7 +88,7 @@ def test_ge_regret_against_exact_thompson_sampling(fixed_means):
     or does not learn, fails the last assert.
     """
     means = bandit_means(RUNS, fixed_means)
-    thompson = exact_thompson_regret(np.repeat(means, 10, axis=0))
+    thompson = exact_thompson_regret(np.repeat(means, THOMPSON_RUNS_PER_BANDIT, axis=0))
     slow, slow_widths = ge_regret(*ONE_SMALL_STEP, fixed_means)
     fast, fast_widths = ge_regret(*THREE_LARGE_STEPS, fixed_means)
     assert np.median(slow_widths) > 2.0
