@@ -54,7 +54,7 @@ from eval_protocols.metrics import (
     probability_of_improvement,
     solve_threshold,
 )
-from eval_protocols.reference import Reference, load_reference
+from eval_protocols.reference import Reference, experiment, load_reference
 
 BLOCK = re.compile(
     r"(?P<open><!-- reproduce: (?P<spec>[^>]*?) -->\n)(?P<body>.*?)(?P<close><!-- /reproduce -->)",
@@ -399,6 +399,12 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
     if block.kind == "bandit":
         return bandit_table(bandit.read()), None
     reference, protocol = load_reference(words[0]), spec.load(words[0])
+    if reference.experiment != experiment(protocol, reference.experiment["seed_schedule"]):
+        raise ValueError(
+            f"line {block.line}: the shipped reference files of {protocol.name} ran another "
+            "experiment than its protocol file (task, budget, window or seeds): rerun it "
+            "(make reproduce) before reporting it"
+        )
     if block.kind == "figure":
         return _render_figure(reference, protocol, root, words[1], draw)
     if block.kind == "grid":

@@ -1,5 +1,6 @@
 """The reproduction report: its generated tables and figures are recomputed from reference files."""
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -176,3 +177,14 @@ def test_a_grid_table_has_a_row_per_rho_and_a_column_per_sigma_with_each_points_
     point = finals[finals["agent"] == "ge__rho=-1.0,sigma=0.1"]
     mean = point.groupby("seed")["metric"].apply(lambda m: m.to_numpy()[-3:].mean()).mean()
     assert lines[3].split(" | ")[2].startswith(f"{mean:.1f} [")
+
+
+def test_a_protocol_changed_without_new_reference_files_is_refused(written, monkeypatch):
+    load = spec.load
+
+    def with_more_seeds(name, scale=None):
+        return dataclasses.replace(load(name, scale), seeds=tuple(range(30)))
+
+    monkeypatch.setattr(reproduction.spec, "load", with_more_seeds)
+    with pytest.raises(ValueError, match="fig2a-chain-n10 ran another experiment"):
+        reproduction.check(written)
