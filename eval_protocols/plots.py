@@ -448,9 +448,10 @@ def plot_folder(folder: Path, protocol, reference=None) -> list[Path]:
 def folder_figures(folder: Path, protocol, reference=None) -> dict[str, plt.Figure]:
     """Every figure of a results folder, by file name (without suffix), one palette for all.
 
-    With ``reference``, its agents join the curves and the aggregate figures.
+    With ``reference``, its agents join the curves, the visit frequencies and the aggregate
+    figures.
     """
-    from eval_protocols.reference import beside, check_comparable
+    from eval_protocols.reference import beside, beside_visits, check_comparable
     from eval_protocols.results import load_results, load_sidecars
 
     sns.set_theme(style="whitegrid")
@@ -461,6 +462,8 @@ def folder_figures(folder: Path, protocol, reference=None) -> dict[str, plt.Figu
     colours = palette(frame["agent"].unique())
     figures = {"curves": curves_figure(frame, protocol, colours)}
     visits = load_sidecars(folder, "visits")
+    if reference is not None:
+        visits = beside_visits(visits, reference)
     if not visits.empty:
         figures["visits"] = visits_figure(visits, protocol, colours)
     paths = load_sidecars(folder, "trajectories")

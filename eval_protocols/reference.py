@@ -272,13 +272,30 @@ def _text(value: Any) -> str:
     return json.dumps(value, separators=(", ", ": "))
 
 
+def reference_labels(reference: Reference, ours) -> dict[str, str]:
+    """The reference's labels as they stand beside ours: ``-ref`` added to a label both have."""
+    ours = set(ours)
+    return {label: f"{label}-ref" if label in ours else label for label in reference.labels}
+
+
+def beside_visits(visits: pd.DataFrame, reference: Reference) -> pd.DataFrame:
+    """A folder's visits rows (``load_sidecars``) with the reference's added.
+
+    The reference's agents are relabelled as ``beside`` relabels its rows.
+    """
+    if reference.visits.empty:
+        return visits
+    rename = reference_labels(reference, visits["agent"] if not visits.empty else ())
+    theirs = reference.visits.assign(agent=reference.visits["agent"].map(rename))
+    return pd.concat([visits, theirs], ignore_index=True)
+
+
 def beside(frame: pd.DataFrame, summaries: dict, reference: Reference):
     """A folder's rows and summaries with the reference's added: (frame, summaries, labels).
 
     A label both have gets ``-ref`` on the reference's side; ``labels`` are the reference's.
     """
-    ours = set(frame["agent"])
-    rename = {label: f"{label}-ref" if label in ours else label for label in reference.labels}
+    rename = reference_labels(reference, frame["agent"])
     theirs = reference.frame.assign(agent=reference.frame["agent"].map(rename))
     combined = pd.concat([frame, theirs], ignore_index=True)
     added = {(rename[label], seed): s for (label, seed), s in reference.summaries.items()}

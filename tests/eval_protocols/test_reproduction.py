@@ -9,6 +9,7 @@ import pytest
 
 from eval_protocols import reproduction, spec
 from eval_protocols.cli import main
+from eval_protocols.plots import folder_figures
 from eval_protocols.reference import Reference, load_reference
 from eval_protocols.results import load_results, load_sidecars
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS
@@ -157,6 +158,9 @@ def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_p
             for seed, r in rows.groupby("seed")
         }
         assert counts[agent] == states
+    figures = folder_figures(folder, protocol, reference)  # the reference's visits beside ours
+    labels = {line.get_label() for line in figures["visits"].axes[0].lines}
+    assert labels == {"ge-paper", "dqn", "ge-paper-ref", "dqn-ref"}
     table = reproduction.visits_table(reference, protocol, "ge-paper")
     assert table.splitlines()[2].startswith("| `ge-paper` | 2 |")
     assert reference.summaries[("dqn", 0)]["lockstep_batch"] == ["dqn/seed-0", "dqn/seed-1"]
