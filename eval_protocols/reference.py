@@ -13,7 +13,7 @@ what the report, the plots and the aggregate scores read of that agent's runs, a
   ``visits`` too: per training episode of the visits file, the states it visited (1 to N).
 
 Return and length are left out: every figure and table reads the paper's metric. A file of a
-600-episode Figure 2 agent, 20 seeds, is about 5 kB.
+600-episode Figure 2 agent, 20 seeds, is 5-10 kB.
 
 ``ge-eval report DIR --reference NAME`` and ``ge-eval plot DIR --reference NAME`` put the agents
 of ``NAME`` (a built-in protocol whose reference files ship with the package, or a folder of
