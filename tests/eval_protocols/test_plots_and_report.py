@@ -56,8 +56,9 @@ def test_curves_draw_one_line_and_one_band_per_agent_with_the_papers_axes(chain_
             "ge",
             "ge-paper",
             "noisynet",
+            "noisynet-ge",
         ]
-        assert len(bands(ax)) == 5
+        assert len(bands(ax)) == 6
         ax.figure.clf()
 
 
@@ -134,7 +135,7 @@ def test_report_covers_all_runs_first_then_the_runs_without_a_lucky_start(
         path.write_text(json.dumps(summary))
     assert main(["report", str(folder)]) == 0
     text = capsys.readouterr().out
-    assert "All finished runs (10)" in text and "Without the lucky starts (9 runs)" in text
+    assert "All finished runs (12)" in text and "Without the lucky starts (11 runs)" in text
     frame = load_results(folder)
     train = frame[(frame["phase"] == "train") & (frame["agent"] == "ge")]
     finals = {

@@ -38,7 +38,7 @@ def study(tmp_path, **changes):
 def test_a_reference_holds_what_the_report_reads_of_each_run(built_in):
     folder, reference_folder = built_in
     reference = load_reference(str(reference_folder))
-    assert reference.labels == ["bdqn", "dqn", "ge", "ge-paper", "noisynet"]
+    assert reference.labels == ["bdqn", "dqn", "ge", "ge-paper", "noisynet", "noisynet-ge"]
     frame = load_results(folder)
     for column in ("agent", "seed", "episode", "iteration", "phase", "metric", "env_steps"):
         theirs = reference.frame.sort_values(["agent", "seed", "phase", "episode"])[column]
@@ -121,8 +121,8 @@ def test_a_full_budget_study_reports_beside_the_shipped_fig2b_runs(tmp_path, cap
         path.with_suffix(".json").write_text(json.dumps(summary))
     assert main(["report", str(folder), "--reference", "fig2b-chain-n50"]) == 0
     text = capsys.readouterr().out
-    for label in ("mine", "ge-paper", "ge", "noisynet", "dqn", "bdqn"):
-        assert f"| {label} | 5 of 5 finished" in text, label
+    for label in ("mine", "ge-paper", "ge", "noisynet", "noisynet-ge", "dqn", "bdqn"):
+        assert f"| {label} | 20 of 20 finished" in text, label
     ours, theirs = _row(text, "mine"), _row(text, "dqn")  # the same runs: the same numbers
     assert ours[2] == theirs[2] and ours[4:] == theirs[4:]  # (IQM's resamples come in turn)
     assert ours[3].split()[0] == theirs[3].split()[0]
