@@ -60,7 +60,7 @@ bench: $(STAMP)
 # recomputes the report's tables and figures; reproduce-check only recomputes them from the
 # shipped files.
 # the protocols REPRODUCTION.md reports
-REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2d-visits-n128
+REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2d-visits-n128 categorical-chain-n10
 
 reproduce: $(STAMP)
 	$(BIN)/ge-eval run $(REPRODUCED) --out results --jobs 2
