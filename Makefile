@@ -60,7 +60,8 @@ bench: $(STAMP)
 # recomputes the report's tables and figures; reproduce-check only recomputes them from the
 # shipped files.
 # the protocols REPRODUCTION.md reports
-REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2d-visits-n128 categorical-chain-n10
+REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2d-visits-n128 categorical-chain-n10 \
+  fig5-ge-hparams-sparse-cartpole
 
 reproduce: $(STAMP)
 	$(BIN)/ge-eval run $(REPRODUCED) --out results --jobs 2
