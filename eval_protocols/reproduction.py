@@ -164,11 +164,7 @@ def chain_table(reference: Reference, protocol, ours: str) -> str:
         solved = [e for s, e in solves[agent].items() if s in plain[agent] and not np.isnan(e)]
         median = f"{np.median(solved):.0f}" if solved else "-"
         iqm = _interval(*scores[agent]["iqm"]) if agent in scores else "-"
-        versus = (
-            "-"
-            if agent == ours
-            else _probability_cell(finals[ours], finals[agent], _seeds_of(lucky, ours, agent))
-        )
+        versus = _versus(finals, ours, agent, lucky)
         lines.append(
             f"| `{agent}` | {len(finals[agent])} | {len(finals[agent]) - len(plain[agent])} "
             f"| {len(solved)}/{len(plain[agent])} | {median} "
@@ -177,9 +173,12 @@ def chain_table(reference: Reference, protocol, ours: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _seeds_of(lucky: set[tuple[str, int]], *agents: str) -> set[int]:
-    """The seeds on which any of ``agents`` started lucky."""
-    return {seed for agent, seed in lucky if agent in agents}
+def _versus(values: dict[str, dict[int, float]], ours: str, agent: str, lucky: set) -> str:
+    """The P(ours > agent) cell, over the seeds on which neither started lucky ('-' for ours)."""
+    if agent == ours:
+        return "-"
+    excluded = {seed for label, seed in lucky if label in (ours, agent)}
+    return _probability_cell(values[ours], values[agent], excluded)
 
 
 def visited_states(reference: Reference, episodes: int) -> dict[str, dict[int, int]]:
@@ -212,11 +211,7 @@ def visits_table(reference: Reference, protocol, ours: str) -> str:
     for agent in _agents(reference, protocol, ours):
         others = [n for seed, n in counts[agent].items() if (agent, seed) not in lucky]
         median = f"{np.median(others):.0f}" if others else "-"
-        versus = (
-            "-"
-            if agent == ours
-            else _probability_cell(counts[ours], counts[agent], _seeds_of(lucky, ours, agent))
-        )
+        versus = _versus(counts, ours, agent, lucky)
         lines.append(
             f"| `{agent}` | {len(counts[agent])} | {len(counts[agent]) - len(others)} "
             f"| {_mean_cell(others, digits=1)} | {median} | {versus} |"
