@@ -35,6 +35,7 @@ from eval_protocols.metrics import (  # noqa: E402
     state_visit_frequency,
     windowed_return,
 )
+from eval_protocols.results import state_columns  # noqa: E402
 from ge_agents.algorithms import ALGORITHMS  # noqa: E402
 from ge_envs.metrics import PAPER_METRICS  # noqa: E402
 
@@ -270,7 +271,7 @@ def visit_frequency(visits: pd.DataFrame, episodes: int, ax=None, colours=None):
     One line per agent, mean over seeds, with a 95% bootstrap CI band.
     """
     ax = ax or plt.gca()
-    states = [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
+    states = state_columns(visits)
     colours = colours or palette(visits["agent"].unique())
     for agent, rows in visits.groupby("agent", sort=True):
         per_seed = [

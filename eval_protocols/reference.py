@@ -32,7 +32,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from eval_protocols.results import RESULT_COLUMNS, load_results, load_sidecars, load_summaries
+from eval_protocols.results import (
+    RESULT_COLUMNS,
+    load_results,
+    load_sidecars,
+    load_summaries,
+    state_columns,
+)
 from eval_protocols.seeds import SCHEDULE_VERSION, schedule_versions, task_key
 from ge_agents.training import write_atomic
 
@@ -71,7 +77,7 @@ def experiment(protocol, seed_schedule: Any = SCHEDULE_VERSION) -> dict[str, Any
 
 def _visited(visits: pd.DataFrame) -> dict[str, list]:
     """A run's visits rows (episode, s1..sN of 0/1) as episodes and their visited states."""
-    states = [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
+    states = state_columns(visits)
     visits = visits.sort_values("episode")
     return {
         "episode": visits["episode"].astype(int).tolist(),

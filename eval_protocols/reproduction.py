@@ -55,6 +55,7 @@ from eval_protocols.metrics import (
     solve_threshold,
 )
 from eval_protocols.reference import Reference, experiment, load_reference
+from eval_protocols.results import state_columns
 
 BLOCK = re.compile(
     r"(?P<open><!-- reproduce: (?P<spec>[^>]*?) -->\n)(?P<body>.*?)(?P<close><!-- /reproduce -->)",
@@ -187,7 +188,7 @@ def visited_states(reference: Reference, episodes: int) -> dict[str, dict[int, i
     Returns ``{agent: {seed: states}}``.
     """
     visits = reference.visits
-    columns = [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
+    columns = state_columns(visits)
     found: dict[str, dict[int, int]] = {}
     for (agent, seed), rows in visits.groupby(["agent", "seed"], sort=True):
         first = rows.sort_values("episode").head(episodes)

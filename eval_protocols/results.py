@@ -92,6 +92,11 @@ def load_summaries(folder: Path) -> dict[tuple[str, int], dict]:
     }
 
 
+def state_columns(visits: pd.DataFrame) -> list[str]:
+    """The state columns ``s1``..``sN`` of a visits frame (``load_sidecars(folder, "visits")``)."""
+    return [c for c in visits.columns if c.startswith("s") and c[1:].isdigit()]
+
+
 def load_sidecars(folder: Path, kind: str) -> pd.DataFrame:
     """Every run's ``seed-<s>.<kind>.csv`` (``visits``, ``trajectories``), with agent and seed."""
     frames = []

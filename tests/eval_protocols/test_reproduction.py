@@ -9,7 +9,7 @@ import pytest
 
 from eval_protocols import reproduction, spec
 from eval_protocols.cli import main
-from eval_protocols.plots import folder_figures
+from eval_protocols.plots import folder_figures, plt
 from eval_protocols.reference import Reference, load_reference
 from eval_protocols.results import load_results, load_sidecars
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS
@@ -160,6 +160,8 @@ def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_p
         assert counts[agent] == states
     figures = folder_figures(folder, protocol, reference)  # the reference's visits beside ours
     labels = {line.get_label() for line in figures["visits"].axes[0].lines}
+    for fig in figures.values():  # later tests draw on the current figure
+        plt.close(fig)
     assert labels == {"ge-paper", "dqn", "ge-paper-ref", "dqn-ref"}
     table = reproduction.visits_table(reference, protocol, "ge-paper")
     assert table.splitlines()[2].startswith("| `ge-paper` | 2 |")
