@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from eval_protocols import tuning
 from eval_protocols.metrics import (
     aggregate_scores,
     episodes_to_solve,
@@ -105,6 +106,8 @@ def _tuning_lines(folder: Path, protocol) -> list[str]:
     return [
         f"Tuned on seeds {seeds} (never reported; rule {protocol.tune.select}, scores in "
         f"tuning/selection.json): {chosen}.",
+        "",
+        tuning.budget_line(protocol),
         "",
     ]
 

@@ -21,6 +21,8 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
 - ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
   of the first axis and a column per value of the second (Figure 5).
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
+- ``tuning PROTOCOL``: a tuned protocol's tuning budget per agent (grid points x tuning seeds,
+  and whether every agent has the same) and the point tuning chose for each.
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
 - ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies; with a
@@ -43,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval_protocols import bandit, spec
+from eval_protocols import bandit, spec, tuning
 from eval_protocols.bandit import THOMPSON
 from eval_protocols.metrics import (
     aggregate_scores,
@@ -267,6 +269,20 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
     return "\n".join(lines) + f"\n\n{seeds} seeds per grid point.\n"
 
 
+def tuning_line(reference: Reference, protocol) -> str:
+    """The ``tuning`` block: each tuned agent's tuning budget and the point tuning chose.
+
+    The chosen point is read from the reference's runs of the agent (their resolved config).
+    """
+    chosen = []
+    for label, axes in protocol.tune.grid.items():
+        runs = [s["resolved_config"] for (a, _), s in reference.summaries.items() if a == label]
+        points = {tuple((axis, config.get(axis)) for axis in axes) for config in runs}
+        point = ", ".join(f"{k}={v}" for k, v in points.pop()) if len(points) == 1 else "-"
+        chosen.append(f"`{label}` {point}")
+    return f"{tuning.budget_line(protocol)} Chosen: {'; '.join(chosen)}.\n"
+
+
 def bandit_table(record: dict) -> str:
     """The ``bandit`` block: the study's setting, and each agent's cumulative regret.
 
@@ -366,6 +382,7 @@ KINDS = {  # kind -> (its words after the kind, its options)
     "visits": ("PROTOCOL", "ours=LABEL"),
     "grid": ("PROTOCOL AGENT", ""),
     "cost": ("PROTOCOL", ""),
+    "tuning": ("PROTOCOL", ""),
     "figure": ("PROTOCOL PATH", ""),
     "bandit": ("", ""),
 }
@@ -410,6 +427,10 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
                 f"{protocol.name}"
             )
         return grid_table(reference, protocol, words[1]), None
+    if block.kind == "tuning":
+        if protocol.tune is None:
+            raise ValueError(f"line {block.line}: {protocol.name} has no tune section")
+        return tuning_line(reference, protocol), None
     tables = {"chain": chain_table, "visits": visits_table}
     if block.kind in tables:
         return tables[block.kind](reference, protocol, options["ours"]), None

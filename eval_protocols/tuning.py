@@ -14,6 +14,7 @@ The choice depends on nothing but those files, so a rerun chooses the same point
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -71,3 +72,20 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
     write_csv_atomic(folder / "scores.csv", ["agent", "grid_point", "seed", "final"], scores_rows)
     write_text_atomic(folder / "selection.json", json.dumps(selection, indent=2) + "\n")
     return chosen
+
+
+def budget(protocol: Protocol) -> dict[str, tuple[int, int]]:
+    """Each tuned agent's tuning budget: (its grid points, the tuning seeds)."""
+    seeds = len(protocol.tune.seeds)
+    return {
+        label: (math.prod(len(values) for values in axes.values()), seeds)
+        for label, axes in protocol.tune.grid.items()
+    }
+
+
+def budget_line(protocol: Protocol) -> str:
+    """The tuning budget of every tuned agent in one line, and whether the agents share one."""
+    budgets = budget(protocol)
+    each = ", ".join(f"{label} {points} x {seeds}" for label, (points, seeds) in budgets.items())
+    same = "the same for every agent" if len(set(budgets.values())) == 1 else "NOT equal"
+    return f"Tuning budget (grid points x tuning seeds): {each}; {same}."

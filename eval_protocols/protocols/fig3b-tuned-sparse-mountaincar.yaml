@@ -1,26 +1,33 @@
-# Figure 3b, Sparse MountainCar, each agent tuned: GE, NoisyNet and DQN, each tuned the way the paper tunes ("a fairly exhaustive grid
-# search"), on tuning seeds 100-104 that are never reported, then evaluated at the chosen point
-# on seeds 0-4. Grids: the learning rate (the paper's 1e-3, 1e-4) and each agent's exploration
-# parameters: GE rho (initial weight std softplus(rho): -7 -> 9e-4, -4 -> 0.018, -1 -> 0.31),
-# sigma and how long acting holds theta (every step as Algorithm 2, the default 10 steps, or 20:
-# GE's best on Sparse MountainCar alone, docs/ge-widths.md); NoisyNet rho; DQN epsilon. Choice: the highest mean final windowed training metric.
-# Full budget: 10 iterations of 20 episodes per run; 180 tuning runs and 15 evaluation runs.
+# Figure 3b, Sparse MountainCar, each agent tuned the way the paper tunes ("a fairly exhaustive grid
+# search") with the same tuning budget for every agent: 8 grid points x 5 tuning seeds
+# (100-104, never reported), then 10 seeds at the chosen point. Each grid crosses the learning
+# rate (the paper's 1e-3, 1e-4) with the agent's own exploration parameters: the package's GE
+# rho (initial weight std softplus(rho): -7 -> 9e-4, -4 -> 0.018) and how long acting holds its
+# noise (10 steps, the default, or 20: its best on Sparse MountainCar alone, docs/ge-widths.md);
+# the paper's GE rho and sigma; NoisyNet rho; DQN epsilon; Bootstrapped DQN the number of heads
+# and the probability that a head trains on a transition. Choice: the highest mean final
+# windowed training metric.
+# Full budget: 10 iterations of 20 episodes per run; 200 tuning runs and 50 evaluation runs.
 name: fig3b-tuned-sparse-mountaincar
 description: Figure 3b, Sparse MountainCar, each agent tuned
 env: {id: SparseMountainCar-v0}
 agents:
   ge: {algorithm: ge}  # the defaults (Gaussian prior, prior_scale 3 (hidden layers 0.3)) at each tuned point
+  ge-paper: {algorithm: ge-paper}  # the paper's Algorithm 2 (flat prior, theta drawn each step) at each tuned point
   noisynet: {algorithm: noisynet}
   dqn: {algorithm: dqn}
-seeds: 5
+  bdqn: {algorithm: bdqn}
+seeds: 10
 budget: {iterations: 10, episodes_per_iteration: 20, eval_episodes: 1}
 metrics: {window: 20}
 tune:
   seeds: [100, 101, 102, 103, 104]
-  grid:
-    ge: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0], sigma: [0.1, 0.01], resample: [step, 10, 20]}
-    noisynet: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0, -1.0]}
-    dqn: {learning_rate: [1.0e-3, 1.0e-4], epsilon: [0.05, 0.1, 0.2]}
+  grid:  # 8 points each
+    ge: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0], resample: [10, 20]}
+    ge-paper: {learning_rate: [1.0e-3, 1.0e-4], rho: [-7.0, -4.0], sigma: [0.1, 0.01]}
+    noisynet: {learning_rate: [1.0e-3, 1.0e-4], rho: [-10.0, -7.0, -4.0, -1.0]}
+    dqn: {learning_rate: [1.0e-3, 1.0e-4], epsilon: [0.02, 0.05, 0.1, 0.2]}
+    bdqn: {learning_rate: [1.0e-3, 1.0e-4], num_heads: [5, 10], mask_prob: [0.5, 1.0]}
   select: highest-final-mean
 scales:
   quick:
@@ -30,7 +37,9 @@ scales:
     metrics: {window: 3}
     tune:
       seeds: [100]
-      grid:
-        ge: {learning_rate: [1.0e-3], rho: [-4.0, -1.0], sigma: [0.01], resample: [step, 20]}
+      grid:  # 2 points each
+        ge: {learning_rate: [1.0e-3], rho: [-4.0, -1.0], resample: [10]}
+        ge-paper: {learning_rate: [1.0e-3], rho: [-4.0], sigma: [0.1, 0.01]}
         noisynet: {learning_rate: [1.0e-3], rho: [-4.0, -1.0]}
         dqn: {learning_rate: [1.0e-3], epsilon: [0.05, 0.2]}
+        bdqn: {learning_rate: [1.0e-3], num_heads: [10], mask_prob: [0.5, 1.0]}

@@ -1,15 +1,19 @@
-# Figure 3c, Sparse Acrobot: GE vs NoisyNet vs DQN. The paper's claim: GE progresses faster than DQN and NoisyNet
-# (on Sparse MountainCar, DQN and NoisyNet rarely reach the goal). Metric: the paper's
-# (CartPole: episode length; MountainCar: 1 if the goal was reached; Acrobot: minus the length).
-# Full budget: 40 iterations of 20 episodes (the paper's Figure 3 x axis spans tens of iterations).
+# Figure 3c, Sparse Acrobot: the package's GE, the paper's GE, NoisyNet, DQN and Bootstrapped DQN at
+# their defaults. The paper's claim: GE progresses faster than DQN and NoisyNet (on Sparse
+# MountainCar, DQN and NoisyNet rarely reach the goal). Metric: the paper's (CartPole: episode
+# length; MountainCar: 1 if the goal was reached; Acrobot: minus the length).
+# Full budget: 40 iterations of 20 episodes (the paper's Figure 3 x axis spans tens of
+# iterations), 10 seeds.
 name: fig3c-sparse-acrobot
 description: Figure 3c, Sparse Acrobot
 env: {id: SparseAcrobot-v0}
 agents:
   ge: {algorithm: ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01, its noise held 10 steps
+  ge-paper: {algorithm: ge-paper}  # the paper's Algorithm 2: flat prior, sigma 0.1, theta drawn each step
   noisynet: {algorithm: noisynet}
   dqn: {algorithm: dqn, config: {epsilon: 0.1}}
-seeds: 5
+  bdqn: {algorithm: bdqn}
+seeds: 10
 budget: {iterations: 40, episodes_per_iteration: 20, eval_episodes: 1}
 metrics: {window: 20}
 scales:

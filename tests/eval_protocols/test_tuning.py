@@ -4,9 +4,11 @@ import json
 
 import numpy as np
 import pandas as pd
+import pytest
 
-from eval_protocols import spec
+from eval_protocols import reproduction, spec, tuning
 from eval_protocols.cli import main
+from eval_protocols.reference import load_reference, write_reference
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS, tiny_protocol
 
 TUNED = tiny_protocol(
@@ -42,7 +44,9 @@ def hand_choice(folder, label, points, window=3):
     return best
 
 
-def test_tuning_chooses_the_hand_computed_point_and_evaluates_only_it(write_protocol, tmp_path):
+def test_tuning_chooses_the_hand_computed_point_and_evaluates_only_it(
+    write_protocol, tmp_path, capsys
+):
     path = write_protocol(TUNED)
     out = tmp_path / "out"
     argv = ["run", str(path), "--out", str(out), *ONE_PROCESS, "--no-progress"]
@@ -69,3 +73,24 @@ def test_tuning_chooses_the_hand_computed_point_and_evaluates_only_it(write_prot
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("seed-*")}
     assert main(argv) == 0  # both phases skip
     assert {p: p.stat().st_mtime_ns for p in folder.rglob("seed-*")} == before
+
+    budget = "Tuning budget (grid points x tuning seeds): ge 4 x 2, dqn 2 x 2; NOT equal."
+    assert main(["report", str(folder)]) == 0
+    assert budget in capsys.readouterr().out
+    write_reference(folder, protocol, tmp_path / "reference")
+    line = reproduction.tuning_line(
+        load_reference(str(tmp_path / "reference" / "tuned-chain")), protocol
+    )
+    point = {label: selection[label]["point"] for label in ("ge", "dqn")}
+    assert line == (
+        f"{budget} Chosen: `ge` rho={point['ge']['rho']}, sigma={point['ge']['sigma']}; "
+        f"`dqn` epsilon={point['dqn']['epsilon']}.\n"
+    )
+
+
+@pytest.mark.parametrize("name", [n for n in spec.builtin_names() if spec.load(n).tune])
+def test_every_agent_of_a_built_in_tuned_protocol_has_the_same_tuning_budget(name):
+    for scale in (None, "quick"):
+        protocol = spec.load(name, scale=scale)
+        assert len(set(tuning.budget(protocol).values())) == 1, (name, scale)
+        assert tuning.budget_line(protocol).endswith("; the same for every agent.")
