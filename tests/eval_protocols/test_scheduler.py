@@ -113,8 +113,12 @@ def test_schedule_puts_the_longest_first_and_orders_ties_the_same_whatever_the_i
 def test_figure_2_starts_with_the_100_state_chain_and_ends_with_the_visits_protocol(tmp_path):
     names = ("fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128")
     jobs = schedule(j for name in names for j in plan(spec.load(name), tmp_path))
-    first = [(j.protocol.name, j.members[0][0].label) for j in jobs[:2]]
-    assert first == [("fig2c-chain-n100", "bdqn"), ("fig2b-chain-n50", "bdqn")]  # bdqn costs most
+    first = [(j.protocol.name, j.members[0][0].label, len(j.members)) for j in jobs[:3]]
+    assert first == [  # bdqn costs most: the longest chain's batches of its 20 seeds first
+        ("fig2c-chain-n100", "bdqn", 8),
+        ("fig2c-chain-n100", "bdqn", 8),
+        ("fig2c-chain-n100", "bdqn", 4),
+    ]
     assert {j.protocol.name for j in jobs[-2:]} == {"fig2d-visits-n128"}
 
 
