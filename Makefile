@@ -61,7 +61,7 @@ bench: $(STAMP)
 # shipped files.
 # the protocols REPRODUCTION.md reports
 REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2c-chain-n100 fig2d-visits-n128 \
-  categorical-chain-n10 fig5-ge-hparams-sparse-cartpole
+  categorical-chain-n10 categorical-chain-n50 fig5-ge-hparams-sparse-cartpole
 
 reproduce: $(STAMP)
 	$(BIN)/ge-eval run $(REPRODUCED) --out results --jobs 2
