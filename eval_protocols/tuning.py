@@ -14,7 +14,7 @@ The choice depends on nothing but those files, so a rerun chooses the same point
 from __future__ import annotations
 
 import json
-import math
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -76,11 +76,9 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
 
 def budget(protocol: Protocol) -> dict[str, tuple[int, int]]:
     """Each tuned agent's tuning budget: (its grid points, the tuning seeds)."""
-    seeds = len(protocol.tune.seeds)
-    return {
-        label: (math.prod(len(values) for values in axes.values()), seeds)
-        for label, axes in protocol.tune.grid.items()
-    }
+    tuning = protocol.tuning()
+    points = Counter(run.agent for run in tuning.runs())  # the runs the sweep trains
+    return {label: (points[label], len(tuning.seeds)) for label in tuning.agents}
 
 
 def budget_line(protocol: Protocol) -> str:
