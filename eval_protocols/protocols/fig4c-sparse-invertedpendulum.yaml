@@ -10,7 +10,7 @@ agents:
   ddpg-ge: {algorithm: ddpg-ge}  # the defaults: Gaussian prior, prior_scale 3 (hidden layers 0.3), sigma 0.01
   ddpg-noisynet: {algorithm: ddpg-noisynet}
   ddpg: {algorithm: ddpg}  # Gaussian action noise, std 0.1 of the action range's half
-seeds: 5
+seeds: 10
 budget: {iterations: 15, episodes_per_iteration: 20, eval_episodes: 1}
 metrics: {window: 20}
 scales:
