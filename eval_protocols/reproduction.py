@@ -18,6 +18,9 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
 - ``visits PROTOCOL ours=LABEL``: per agent, how many states its first iteration's episodes
   visited, over the runs that were not lucky starts, and P(LABEL > agent) on that number over
   the seeds on which neither was (Figure 2d).
+- ``scores PROTOCOL ours=LABEL[,LABEL]``: per agent, its runs, their final windowed metric and
+  IQM, and P(LABEL > agent) over the seeds both ran, a column per LABEL (the sparse tasks, which
+  have no lucky starts).
 - ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
   of the first axis and a column per value of the second (Figure 5).
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
@@ -51,7 +54,6 @@ from eval_protocols.metrics import (
     aggregate_scores,
     episodes_to_solve,
     final_by_run,
-    final_scores,
     mean_with_ci,
     probability_of_improvement,
     solve_threshold,
@@ -139,17 +141,53 @@ def _by_seed(values: np.ndarray, seeds) -> dict[int, float]:
     return dict(zip(map(int, seeds), values.tolist(), strict=True))
 
 
+def finals_by_seed(reference: Reference, protocol) -> dict[str, dict[int, float]]:
+    """Per agent, each run's final windowed training metric: ``{agent: {seed: final}}``."""
+    train = reference.frame[reference.frame["phase"] == "train"]
+    finals = final_by_run(train, protocol.metrics.window)
+    seeds = {str(a): sorted(rows["seed"].unique()) for a, rows in train.groupby("agent")}
+    return {agent: _by_seed(values, seeds[agent]) for agent, values in finals.items()}
+
+
+def scores_table(reference: Reference, protocol, ours: str) -> str:
+    """The ``scores`` block: per agent, its runs' final windowed metric, IQM and P(ours > agent).
+
+    ``ours`` is one label or several joined by commas (the package's GE and the paper's, say),
+    each with a column of its own; a P cell compares the seeds both agents ran.
+    """
+    mine = ours.split(",")
+    agents = _agents(reference, protocol)
+    for label in mine:
+        _agents(reference, protocol, label)
+    finals = finals_by_seed(reference, protocol)
+    scores = aggregate_scores({a: np.array(list(finals[a].values()))[:, None] for a in agents})
+    versus = "".join(f" | P({label} > agent) [95% CI], seeds" for label in mine)
+    lines = [
+        f"| agent | runs | final windowed metric, mean [95% CI] | IQM [95% CI]{versus} |",
+        "|---|---|---|---" + "|---" * len(mine) + "|",
+    ]
+    for agent in agents:
+        cells = [
+            "-" if agent == label else _probability_cell(finals[label], finals[agent], set())
+            for label in mine
+        ]
+        lines.append(
+            f"| `{agent}` | {len(finals[agent])} | {_mean_cell(list(finals[agent].values()))} "
+            f"| {_interval(*scores[agent]['iqm'])} | " + " | ".join(cells) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def chain_table(reference: Reference, protocol, ours: str) -> str:
     """The ``chain`` block: per agent, lucky starts apart, the others' solves and scores."""
     train = reference.frame[reference.frame["phase"] == "train"]
     window, threshold = protocol.metrics.window, solve_threshold(protocol)
     agents, lucky = _agents(reference, protocol, ours), lucky_runs(reference)
-    finals, solves = {}, {}
+    finals, solves = finals_by_seed(reference, protocol), {}
     for agent in agents:
         rows = train[train["agent"] == agent]
         seeds = sorted(rows["seed"].unique())
         runs = [rows[rows["seed"] == s].sort_values("episode")["metric"].to_numpy() for s in seeds]
-        finals[agent] = _by_seed(final_scores(np.stack(runs), window), seeds)
         solves[agent] = _by_seed(
             np.array([episodes_to_solve(r, threshold, window) for r in runs]), seeds
         )
@@ -380,6 +418,7 @@ def _render_figure(reference: Reference, protocol, root: Path, name: str, draw: 
 KINDS = {  # kind -> (its words after the kind, its options)
     "chain": ("PROTOCOL", "ours=LABEL"),
     "visits": ("PROTOCOL", "ours=LABEL"),
+    "scores": ("PROTOCOL", "ours=LABEL[,LABEL]"),
     "grid": ("PROTOCOL AGENT", ""),
     "cost": ("PROTOCOL", ""),
     "tuning": ("PROTOCOL", ""),
@@ -431,7 +470,7 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
         if protocol.tune is None:
             raise ValueError(f"line {block.line}: {protocol.name} has no tune section")
         return tuning_line(reference, protocol), None
-    tables = {"chain": chain_table, "visits": visits_table}
+    tables = {"chain": chain_table, "visits": visits_table, "scores": scores_table}
     if block.kind in tables:
         return tables[block.kind](reference, protocol, options["ours"]), None
     return cost_line(reference), None

@@ -91,7 +91,7 @@ def test_a_block_of_an_unknown_kind_or_form_names_the_kinds(spec_, tmp_path):
     with pytest.raises(ValueError) as error:
         reproduction.check(path)
     assert str(error.value).startswith(f"line 1: unknown block '{spec_}'; the kinds: ")
-    assert "chain PROTOCOL ours=LABEL; visits PROTOCOL ours=LABEL; grid PROTOCOL AGENT" in str(
+    assert "visits PROTOCOL ours=LABEL; scores PROTOCOL ours=LABEL[,LABEL]; grid PROTOCOL" in str(
         error.value
     )
 
@@ -128,6 +128,38 @@ def test_a_chain_table_counts_lucky_starts_apart_and_compares_on_seeds_neither_w
     assert rows["| `dqn`"][6].startswith("0.38 [") and rows["| `dqn`"][6].endswith(", 2 seeds |")
     with pytest.raises(ValueError, match="ours=mine: not an agent of fig2a-chain-n10"):
         reproduction.chain_table(reference, spec.load("fig2a-chain-n10"), "mine")
+
+
+def test_a_scores_table_has_a_p_column_per_ours_over_the_seeds_both_ran():
+    curves = {  # agent -> per seed, 20 episodes of goal rate; dqn ran a third seed
+        "ge": [[1.0] * 20, [0.0] * 20],
+        "ge-paper": [[0.0] * 20, [0.0] * 20],
+        "dqn": [[0.5] * 20, [0.5] * 20, [1.0] * 20],
+    }
+    frame = pd.DataFrame(
+        [
+            {"agent": agent, "seed": seed, "episode": e, "metric": m}
+            for agent, runs in curves.items()
+            for seed, run in enumerate(runs)
+            for e, m in enumerate(run)
+        ]
+    )
+    protocol = spec.load("fig3b-sparse-mountaincar")
+    table = reproduction.scores_table(made_up_reference(frame, set()), protocol, "ge,ge-paper")
+    header, _, *lines = table.splitlines()
+    assert header.endswith(
+        "| P(ge > agent) [95% CI], seeds | P(ge-paper > agent) [95% CI], seeds |"
+    )
+    rows = {line.split(" | ")[0]: line.split(" | ")[1:] for line in lines}
+    assert list(rows) == ["| `ge`", "| `ge-paper`", "| `dqn`"]  # the protocol's order
+    assert rows["| `dqn`"][0] == "3" and rows["| `dqn`"][1].startswith("0.67 [")
+    # seeds 0 and 1 only: ge's 1 and 0 against dqn's 0.5 twice; ge-paper's 0 and 0 never above
+    assert rows["| `dqn`"][3].startswith("0.50 [") and rows["| `dqn`"][3].endswith(", 2 seeds")
+    assert rows["| `dqn`"][4].startswith("0.00 [")
+    assert rows["| `ge-paper`"][3].startswith("0.75 [") and rows["| `ge-paper`"][4] == "- |"
+    assert rows["| `ge`"][3] == "-"
+    with pytest.raises(ValueError, match="ours=mine: not an agent of fig3b-sparse-mountaincar"):
+        reproduction.scores_table(made_up_reference(frame, set()), protocol, "ge,mine")
 
 
 def test_visited_states_count_only_the_first_episodes():
