@@ -5,7 +5,7 @@
 # paper's GE. Support: the chain pays at most 1 a step and bootstraps through its time limit, so
 # returns lie in [0, 1 / (1 - gamma)] = [0, 100]: 51 atoms on [0, 100].
 # `ge-eval report` gives P(ge-categorical > ge) with a 95% CI.
-# Full budget: 30 iterations of 20 episodes, 1 greedy eval episode per iteration, 5 seeds.
+# Full budget: 30 iterations of 20 episodes, 1 greedy eval episode per iteration, 10 seeds.
 name: categorical-chain-n100
 description: GE with a Gaussian or a categorical return, Chain MDP with 100 states
 env: {id: ChainMDP-v0, kwargs: {n: 100}}
@@ -14,7 +14,7 @@ agents:
   ge-categorical: {algorithm: ge-categorical-paper, config: {v_min: 0.0, v_max: 100.0}}  # flat prior, theta drawn each step
   c51: {algorithm: c51, config: {v_min: 0.0, v_max: 100.0}}
   noisynet: {algorithm: noisynet}
-seeds: 5
+seeds: 10
 budget: {iterations: 30, episodes_per_iteration: 20, eval_episodes: 1}
 metrics: {window: 20}
 scales:

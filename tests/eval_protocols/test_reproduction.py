@@ -1,6 +1,7 @@
 """The reproduction report: its generated tables and figures are recomputed from reference files."""
 
 import dataclasses
+import re
 import shutil
 from pathlib import Path
 
@@ -32,6 +33,14 @@ Hand-written text around the generated blocks.
 
 def test_the_repository_report_matches_its_shipped_reference_files():
     assert reproduction.check(ROOT / "REPRODUCTION.md") == []
+
+
+def test_make_reproduce_reruns_every_protocol_the_report_reports():
+    makefile = (ROOT / "Makefile").read_text()
+    listed = re.search(r"^REPRODUCED := (.*?)\n\n", makefile, re.M | re.S).group(1)
+    report = reproduction.blocks((ROOT / "REPRODUCTION.md").read_text())
+    reported = {reproduction._arguments(b)[0][0] for b in report if b.kind != "bandit"}
+    assert reported == set(listed.replace("\\\n", " ").split())
 
 
 @pytest.fixture(scope="module")
