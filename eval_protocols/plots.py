@@ -503,13 +503,18 @@ def curves_figure(frame: pd.DataFrame, protocol, colours=None) -> plt.Figure:
     return fig
 
 
-def visits_figure(visits: pd.DataFrame, protocol, colours=None) -> plt.Figure:
-    """``visits``: the states the first iteration's episodes visited (Figure 2d)."""
+def visits_figure(
+    visits: pd.DataFrame, protocol, colours=None, left_out: str | None = None
+) -> plt.Figure:
+    """``visits``: the states the first iteration's episodes visited (Figure 2d).
+
+    ``left_out``: a sentence for the caption saying which runs ``visits`` leaves out.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
     visit_frequency(visits, protocol.budget.episodes_per_iteration, ax=ax, colours=colours)
     fig.suptitle(protocol.description or protocol.name)
     figure_legend(fig)
-    caption(fig, _bands_caption(_seeds(visits)))
+    caption(fig, " ".join(filter(None, [_bands_caption(_seeds(visits)), left_out])))
     return fig
 
 

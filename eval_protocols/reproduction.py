@@ -28,8 +28,8 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   and whether every agent has the same) and the point tuning chose for each.
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
-- ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies; with a
-  grid, its first grid agent's sensitivity)
+- ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies over the
+  runs that were not lucky starts; with a grid, its first grid agent's sensitivity)
   drawn to PATH (a PNG, relative to the report). The PNG carries a digest of what it plots (each
   line's coordinates and label, the titles and axis labels; the bands derive from the same
   runs), which the check recomputes: a figure is checked without comparing pixels, so another
@@ -356,8 +356,11 @@ def _figure(reference: Reference, protocol):
     from eval_protocols import plots
 
     plots.sns.set_theme(style="whitegrid")
-    if not reference.visits.empty:
-        return plots.visits_figure(reference.visits, protocol)
+    if not reference.visits.empty:  # over the runs that were not lucky starts, as its table
+        visits, lucky = reference.visits, lucky_runs(reference)
+        kept = [run not in lucky for run in zip(visits["agent"], visits["seed"], strict=True)]
+        left_out = f"The {len(lucky)} lucky starts are left out." if lucky else None
+        return plots.visits_figure(visits[kept], protocol, left_out=left_out)
     if protocol.grid:
         agent, axes = next(iter(protocol.grid.items()))
         fig = plots.sensitivity_figure(reference.frame, protocol, agent, list(axes))

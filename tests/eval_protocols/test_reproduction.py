@@ -209,6 +209,16 @@ def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_p
     assert reference.summaries[("dqn", 0)]["lockstep_batch"] == ["dqn/seed-0", "dqn/seed-1"]
 
 
+def test_the_visits_figure_leaves_out_the_lucky_starts_as_its_table_does():
+    name = "fig2d-visits-n128"
+    fig = reproduction._figure(load_reference(name), spec.load(name))
+    try:
+        text = " ".join(t.get_text() for t in fig.findobj(match=lambda o: hasattr(o, "get_text")))
+        assert "over 13 seeds" in text and "The 14 lucky starts are left out." in text, text
+    finally:
+        plt.close(fig)
+
+
 def test_a_grid_table_has_a_row_per_rho_and_a_column_per_sigma_with_each_points_mean(tmp_path):
     run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
     assert main(["run", "fig5-ge-hparams-sparse-cartpole", "--out", str(tmp_path), *run]) == 0
