@@ -28,6 +28,9 @@ from pathlib import Path
 # The commands import what they need when they run (torch, matplotlib, pandas take seconds),
 # so that --help and argument errors answer at once.
 
+CHECKPOINT_MINUTES = 10.0
+"""How often ``ge-eval run`` saves each local job by default (``--checkpoint-minutes``)."""
+
 
 class UsageError(Exception):
     """A bad command line or protocol: one line, exit status 2."""
@@ -87,6 +90,14 @@ def build_parser() -> Parser:
         default=0,
         metavar="N",
         help="save each job every N iterations; a killed sweep's rerun resumes from there",
+    )
+    run.add_argument(
+        "--checkpoint-minutes",
+        type=float,
+        default=None,
+        metavar="M",
+        help=f"save each job every M minutes as well (default {CHECKPOINT_MINUTES:g} with the "
+        "local executor, off with ray; 0: off)",
     )
     run.add_argument(
         "--save-agents",
@@ -199,12 +210,25 @@ def _remove_results(folder: Path) -> None:
     (folder / "protocol.yaml").unlink(missing_ok=True)
 
 
+def _checkpoint_minutes(given: float | None, executor: str) -> float:
+    """``--checkpoint-minutes`` as given, else its default for the executor.
+
+    Locally a kill then loses at most that much of a job (a save takes seconds); a Ray task's
+    checkpoints would stay on its node, so Ray's default is off.
+    """
+    if given is not None:
+        return given
+    return CHECKPOINT_MINUTES if executor == "local" else 0.0
+
+
 def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     """``ge-eval run``: every protocol is loaded and checked before any run starts."""
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     if args.checkpoint_every < 0:
         raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
+    if args.checkpoint_minutes is not None and not args.checkpoint_minutes >= 0:
+        raise UsageError(f"--checkpoint-minutes must be >= 0, got {args.checkpoint_minutes}")
     from eval_protocols import spec
     from eval_protocols.runner import Interrupted, RunOptions, run_protocols
 
@@ -218,7 +242,11 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
 
         check_tensorboard()
     options = RunOptions(
-        args.record_wall_time, args.checkpoint_every, args.save_agents, args.tensorboard
+        args.record_wall_time,
+        args.checkpoint_every,
+        _checkpoint_minutes(args.checkpoint_minutes, args.executor),
+        args.save_agents,
+        args.tensorboard,
     )
     if args.force:
         for protocol in protocols:

@@ -33,6 +33,8 @@ class RunOptions:
     rerun writes the same bytes."""
     checkpoint_every: int = 0
     """Save the job every this many iterations (0: never), to resume it after a kill."""
+    checkpoint_minutes: float = 0.0
+    """Also save the job once this many minutes have passed since its last save (0: never)."""
     save_agents: bool = False
     """Write each run's trained agent, ``seed-<s>.pt`` (``ge_agents.load_agent`` reads it)."""
     tensorboard: Path | None = None
@@ -63,6 +65,11 @@ class Job:
         """Member ``index``'s file ``runs/<label>/seed-<s><suffix>``."""
         run, seed = self.members[index]
         return run_dir(self.out, self.protocol, run) / f"seed-{seed}{suffix}"
+
+    @property
+    def checkpoints(self) -> bool:
+        """Whether the job saves checkpoints."""
+        return bool(self.options.checkpoint_every or self.options.checkpoint_minutes)
 
     @property
     def checkpoint_path(self) -> Path:

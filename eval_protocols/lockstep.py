@@ -180,8 +180,9 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
         progress=False,
         seeds=list(range(count)),  # episodes name their member; the recorder maps it back
         eval_env_seeds=[s.eval_env_seed for s in seeds],
-        checkpoint=checkpoint if job.options.checkpoint_every else None,
+        checkpoint=checkpoint if job.checkpoints else None,
         checkpoint_every=job.options.checkpoint_every,
+        checkpoint_seconds=60 * job.options.checkpoint_minutes,
         resume=None if saved is None else saved["loop"],
     )
     common = {
@@ -222,13 +223,15 @@ def _resolved_config(algorithm: str, config: dict) -> dict | None:
 
 
 def _load_checkpoint(job: Job) -> dict | None:
-    """The job's last checkpoint, if checkpoints are on and it saved one for these members.
+    """The job's last checkpoint, if it saved one for these members.
+
+    It is read even with checkpoints off now: resuming gives the uninterrupted run's files.
 
     It holds pickled objects (the agent whole), so ``weights_only=False``: it is this package's
     own file in the results folder, as trusted as the code that wrote it.
     """
     path = job.checkpoint_path
-    if not job.options.checkpoint_every or not path.exists():
+    if not path.exists():
         return None
     saved = torch.load(path, weights_only=False)
     return saved if saved.get("members") == job.keys else None

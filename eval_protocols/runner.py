@@ -109,10 +109,10 @@ def run_protocols(
         for protocol in protocols:
             with open(Path(out) / protocol.name / "commands.txt", "a") as f:
                 f.write(command + "\n")
-    if options.checkpoint_every and executor == "ray":
+    if (options.checkpoint_every or options.checkpoint_minutes) and executor == "ray":
         raise ValueError(
-            "--checkpoint-every needs the local executor: a Ray task's checkpoints would stay "
-            "on its node"
+            "checkpoints (--checkpoint-every, --checkpoint-minutes) need the local executor: a "
+            "Ray task's checkpoints would stay on its node"
         )
     for protocol in protocols:
         clean_stale_files(protocol, out)

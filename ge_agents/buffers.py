@@ -52,11 +52,24 @@ class ReplayBuffer:
         self.storage = np.zeros((self.num_seeds, transitions, self.row_width), np.float32)
         if old is not None:
             self.storage[:, : old.shape[1]] = old
+        self._view_fields()
+
+    def _view_fields(self) -> None:
+        """Make ``data``, the per-field views of the storage."""
         scalars = ("action", "reward", "terminated") if self.discrete else ("reward", "terminated")
         self.data = {
             key: self.storage[..., cols.start] if key in scalars else self.storage[..., cols]
             for key, cols in self.columns.items()
         }
+
+    def __getstate__(self) -> dict:
+        """Pickle the storage without ``data``: numpy unpickles a view as a copy of its own."""
+        return {key: value for key, value in self.__dict__.items() if key != "data"}
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickle, making ``data`` views of the storage again (from older pickles too)."""
+        self.__dict__.update(state)
+        self._view_fields()
 
     def __len__(self) -> int:
         return self.size

@@ -142,6 +142,7 @@ def train_lockstep(
     eval_env_seeds: Sequence[int] | None = None,
     checkpoint: Callable[[LockstepState], None] | None = None,
     checkpoint_every: int = 0,
+    checkpoint_seconds: float = 0.0,
     resume: LockstepState | None = None,
 ) -> list[dict[str, Any] | None]:
     """Train a batched ``agent`` (S seeds, one env each) for ``episodes`` episodes per seed.
@@ -156,9 +157,11 @@ def train_lockstep(
     reported episodes (default ``agent.seeds``).
 
     Checkpoints: with ``checkpoint_every`` = N, ``checkpoint(state)`` is called after the step at
-    which every seed has finished another N iterations; the caller saves the state with the
-    agent (and whatever ``on_episode`` keeps). ``resume=state``, with that agent restored and
-    fresh envs (and eval envs) made as before, goes on from there exactly.
+    which every seed has finished another N iterations, and with ``checkpoint_seconds`` = T after
+    the first step T seconds or more after the last call (or the start); the caller saves the
+    state with the agent (and whatever ``on_episode`` keeps). ``resume=state``, with that agent
+    restored and fresh envs (and eval envs) made as before, goes on from there exactly, from
+    whichever step the state was taken at.
 
     Returns:
         Each seed's final ``agent.state(i)`` (None without ``state``), taken when it finished.
@@ -196,6 +199,7 @@ def train_lockstep(
     finals, finished, done_episodes = state.finals, state.finished, state.done_episodes
     returns, lengths, obs = state.returns, state.lengths, state.obs
     start = time.perf_counter() - state.elapsed
+    saved_at = time.perf_counter()  # when checkpoint_seconds started counting
     bar = tqdm(total=S * episodes, unit="ep", disable=not progress, leave=False)
     bar.update(int(np.minimum(done_episodes, episodes).sum()))
 
@@ -249,10 +253,13 @@ def train_lockstep(
             returns[i], lengths[i] = 0.0, 0
         obs = next_obs
         iterations = int(done_episodes.min()) // episodes_per_iteration
-        if checkpoint and checkpoint_every and not finished.all():
-            if iterations >= state.iterations_saved + checkpoint_every:
+        if checkpoint and not finished.all():
+            every = checkpoint_every and iterations >= state.iterations_saved + checkpoint_every
+            timed = checkpoint_seconds and time.perf_counter() - saved_at >= checkpoint_seconds
+            if every or timed:
                 state.iterations_saved = iterations
                 save()
+                saved_at = time.perf_counter()
     bar.close()
     if snapshot:
         finals = [snapshot(i) if final is None else final for i, final in enumerate(finals)]

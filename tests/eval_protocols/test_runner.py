@@ -333,6 +333,63 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
     assert left == [], left  # no temporary file, no checkpoint of the finished runs
 
 
+@pytest.mark.parametrize(
+    "flags, minutes",
+    [
+        ([], 10.0),
+        (["--checkpoint-minutes", "2.5"], 2.5),
+        (["--checkpoint-minutes", "0"], 0.0),
+        (["--executor", "ray"], 0.0),  # a Ray task's checkpoints would stay on its node
+    ],
+)
+def test_ge_eval_run_saves_each_local_job_every_10_minutes_unless_told_otherwise(
+    tiny, tmp_path, monkeypatch, flags, minutes
+):
+    import eval_protocols.runner as runner
+
+    given = []
+
+    def record(protocols, out, jobs, executor, address, progress, options, command):
+        given.append(options)
+        return {p.name: {} for p in protocols}
+
+    monkeypatch.setattr(runner, "run_protocols", record)
+    assert main(["run", str(tiny), "--out", str(tmp_path), "--no-progress", *flags]) == 0
+    assert given[0].checkpoint_minutes == minutes and given[0].checkpoint_every == 0
+
+
+def test_a_batch_stopped_after_a_timed_checkpoint_resumes_with_checkpoints_off(
+    tiny, tmp_path, monkeypatch
+):
+    import eval_protocols.lockstep as lockstep
+
+    run(tiny, tmp_path / "whole")
+    write = lockstep.write_atomic
+
+    def write_then_stop(path, *args, **kwargs):  # the first checkpoint written, then a crash
+        write(path, *args, **kwargs)
+        if path.name.startswith(".checkpoint-"):
+            raise RuntimeError("stopped after a checkpoint")
+
+    protocol, out = spec.load(str(tiny)), tmp_path / "stopped"
+    monkeypatch.setattr(lockstep, "write_atomic", write_then_stop)
+    every_step = RunOptions(checkpoint_minutes=1e-9)
+    stopped = run_protocol(protocol, out, progress=False, options=every_step)
+    assert "done" not in stopped.values()
+    monkeypatch.setattr(lockstep, "write_atomic", write)
+    assert set(run_protocol(protocol, out, progress=False).values()) == {"done"}  # no checkpoints
+    assert csv_bytes(out) == csv_bytes(tmp_path / "whole")
+    summaries = [json.loads(p.read_text()) for p in out.glob("*/runs/*/seed-*.json")]
+    assert all(s["resumed_at_env_step"] for s in summaries), summaries  # from where each stopped
+    assert not list(out.rglob(".checkpoint-*"))
+
+
+def test_negative_checkpoint_minutes_are_one_line_naming_the_flag(tiny, tmp_path, capsys):
+    assert main(["run", str(tiny), "--out", str(tmp_path), "--checkpoint-minutes", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err == "ge-eval: error: --checkpoint-minutes must be >= 0, got -1.0\n"
+
+
 GE_GRID = {
     "learning_rate": [1.0e-3, 3.0e-4],
     "sigma": [0.1, 0.01],

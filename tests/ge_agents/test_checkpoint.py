@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import ge_envs  # noqa: F401
-from ge_agents import make_agent
+from ge_agents import make_agent, training
 from ge_agents.training import train_lockstep
 
 
@@ -20,11 +20,35 @@ def setup(algorithm, env_id, seeds):
     return agent, envs, eval_envs
 
 
+class Clock:
+    """A ``time`` whose ``perf_counter`` moves 10 ms a call: a timed checkpoint every ~200 steps."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        self.now += 0.01
+        return self.now
+
+
+EVERY_ITERATION, TIMED = {"checkpoint_every": 1}, {"checkpoint_seconds": 2.0}
+
+
 @pytest.mark.parametrize(
-    "algorithm, env_id",
-    [("ge", "SparseCartPole-v0"), ("dqn", "ChainMDP-v0"), ("ddpg-ge", "InvertedPendulum-v5")],
+    "algorithm, env_id, trigger",
+    [
+        ("ge", "SparseCartPole-v0", EVERY_ITERATION),
+        ("dqn", "ChainMDP-v0", EVERY_ITERATION),
+        ("ddpg-ge", "InvertedPendulum-v5", EVERY_ITERATION),
+        ("ge", "SparseCartPole-v0", TIMED),
+    ],
+    ids=["ge", "dqn", "ddpg-ge", "ge-timed"],
 )
-def test_resuming_from_a_checkpoint_gives_the_uninterrupted_run(algorithm, env_id):
+def test_resuming_from_a_checkpoint_gives_the_uninterrupted_run(
+    algorithm, env_id, trigger, monkeypatch
+):
+    if trigger is TIMED:
+        monkeypatch.setattr(training, "time", Clock())
     seeds, episodes, per_iteration = [3, 4], 12, 3
     options = dict(eval_episodes=1, episodes_per_iteration=per_iteration, progress=False)
     agent, envs, eval_envs = setup(algorithm, env_id, seeds)
@@ -44,7 +68,7 @@ def test_resuming_from_a_checkpoint_gives_the_uninterrupted_run(algorithm, env_i
         rows.append,
         eval_envs=eval_envs,
         checkpoint=checkpoint,
-        checkpoint_every=1,
+        **trigger,
         **options,
     )
     assert saved and len(rows) > 0
@@ -52,6 +76,8 @@ def test_resuming_from_a_checkpoint_gives_the_uninterrupted_run(algorithm, env_i
     _, fresh_envs, fresh_eval_envs = setup(algorithm, env_id, seeds)
     resumed_rows = restored["rows"]
     assert 0 < len(resumed_rows) < len(rows)
+    if trigger is TIMED:  # taken within an episode, not where an iteration ends
+        assert restored["loop"].lengths.any()
     train_lockstep(
         restored["agent"],
         fresh_envs,
@@ -70,4 +96,6 @@ def test_resuming_from_a_checkpoint_gives_the_uninterrupted_run(algorithm, env_i
 
     assert strip(resumed_rows) == strip(rows)
     assert torch.equal(restored["agent"].online.phi, agent.online.phi)
+    resumed, whole = restored["agent"].diagnostics(0), agent.diagnostics(0)  # the training log
+    assert resumed["mean_abs_q"] == whole["mean_abs_q"]  # reads the replay buffer's latest rows
     np.testing.assert_array_equal(restored["agent"].rngs[0].random(3), agent.rngs[0].random(3))
