@@ -225,7 +225,7 @@ def _resolved_config(algorithm: str, config: dict) -> dict | None:
 def _load_checkpoint(job: Job) -> dict | None:
     """The job's last checkpoint, if it saved one for these members.
 
-    It is read even with checkpoints off now: resuming gives the uninterrupted run's files.
+    It is read whether checkpoints are on or off: resuming gives the uninterrupted run's files.
 
     It holds pickled objects (the agent whole), so ``weights_only=False``: it is this package's
     own file in the results folder, as trusted as the code that wrote it.

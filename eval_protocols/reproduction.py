@@ -149,8 +149,22 @@ def finals_by_seed(reference: Reference, protocol) -> dict[str, dict[int, float]
     return {agent: _by_seed(values, seeds[agent]) for agent, values in finals.items()}
 
 
+def training_means(reference: Reference) -> dict[str, list[float]]:
+    """Per agent, each run's mean training metric over all its episodes.
+
+    That is the area under its curve per episode: how fast it progressed, where the final
+    windowed metric says where it ended.
+    """
+    train = reference.frame[reference.frame["phase"] == "train"]
+    means = train.groupby(["agent", "seed"])["metric"].mean()
+    return {str(a): rows.tolist() for a, rows in means.groupby(level="agent")}
+
+
 def scores_table(reference: Reference, protocol, ours: str) -> str:
-    """The ``scores`` block: per agent, its runs' final windowed metric, IQM and P(ours > agent).
+    """The ``scores`` block: final windowed metric, IQM, mean over training, P(ours > agent).
+
+    Per agent: its runs' final windowed metric and its IQM, their mean metric over all training
+    episodes (how fast they progressed), and P(ours > agent) on the final metric.
 
     ``ours`` is one label or several joined by commas (the package's GE and the paper's, say),
     each with a column of its own; a P cell compares the seeds both agents ran.
@@ -159,12 +173,13 @@ def scores_table(reference: Reference, protocol, ours: str) -> str:
     agents = _agents(reference, protocol)
     for label in mine:
         _agents(reference, protocol, label)
-    finals = finals_by_seed(reference, protocol)
+    finals, means = finals_by_seed(reference, protocol), training_means(reference)
     scores = aggregate_scores({a: np.array(list(finals[a].values()))[:, None] for a in agents})
     versus = "".join(f" | P({label} > agent) [95% CI], seeds" for label in mine)
     lines = [
-        f"| agent | runs | final windowed metric, mean [95% CI] | IQM [95% CI]{versus} |",
-        "|---|---|---|---" + "|---" * len(mine) + "|",
+        "| agent | runs | final windowed metric, mean [95% CI] | IQM [95% CI] "
+        f"| mean over all training episodes, mean [95% CI]{versus} |",
+        "|---|---|---|---|---" + "|---" * len(mine) + "|",
     ]
     for agent in agents:
         cells = [
@@ -173,7 +188,9 @@ def scores_table(reference: Reference, protocol, ours: str) -> str:
         ]
         lines.append(
             f"| `{agent}` | {len(finals[agent])} | {_mean_cell(list(finals[agent].values()))} "
-            f"| {_interval(*scores[agent]['iqm'])} | " + " | ".join(cells) + " |"
+            f"| {_interval(*scores[agent]['iqm'])} | {_mean_cell(means[agent])} | "
+            + " | ".join(cells)
+            + " |"
         )
     return "\n".join(lines) + "\n"
 

@@ -141,7 +141,7 @@ def test_a_chain_table_counts_lucky_starts_apart_and_compares_on_seeds_neither_w
 
 def test_a_scores_table_has_a_p_column_per_ours_over_the_seeds_both_ran():
     curves = {  # agent -> per seed, 20 episodes of goal rate; dqn ran a third seed
-        "ge": [[1.0] * 20, [0.0] * 20],
+        "ge": [[0.0] * 10 + [1.0] * 20, [0.0] * 30],
         "ge-paper": [[0.0] * 20, [0.0] * 20],
         "dqn": [[0.5] * 20, [0.5] * 20, [1.0] * 20],
     }
@@ -162,11 +162,13 @@ def test_a_scores_table_has_a_p_column_per_ours_over_the_seeds_both_ran():
     rows = {line.split(" | ")[0]: line.split(" | ")[1:] for line in lines}
     assert list(rows) == ["| `ge`", "| `ge-paper`", "| `dqn`"]  # the protocol's order
     assert rows["| `dqn`"][0] == "3" and rows["| `dqn`"][1].startswith("0.67 [")
+    # over all episodes: ge's first seed reached the goal in 20 of 30, its second in none
+    assert rows["| `ge`"][1].startswith("0.50 [") and rows["| `ge`"][3].startswith("0.33 [")
     # seeds 0 and 1 only: ge's 1 and 0 against dqn's 0.5 twice; ge-paper's 0 and 0 never above
-    assert rows["| `dqn`"][3].startswith("0.50 [") and rows["| `dqn`"][3].endswith(", 2 seeds")
-    assert rows["| `dqn`"][4].startswith("0.00 [")
-    assert rows["| `ge-paper`"][3].startswith("0.75 [") and rows["| `ge-paper`"][4] == "- |"
-    assert rows["| `ge`"][3] == "-"
+    assert rows["| `dqn`"][4].startswith("0.50 [") and rows["| `dqn`"][4].endswith(", 2 seeds")
+    assert rows["| `dqn`"][5].startswith("0.00 [")
+    assert rows["| `ge-paper`"][4].startswith("0.75 [") and rows["| `ge-paper`"][5] == "- |"
+    assert rows["| `ge`"][4] == "-"
     with pytest.raises(ValueError, match="ours=mine: not an agent of fig3b-sparse-mountaincar"):
         reproduction.scores_table(made_up_reference(frame, set()), protocol, "ge,mine")
 
