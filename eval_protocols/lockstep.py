@@ -167,7 +167,8 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
         write_atomic(job.checkpoint_path, lambda f: torch.save(content, f), mode="wb")
 
     resumed_at = None if saved is None else saved["loop"].env_steps  # training moves it on
-    start = time.perf_counter()
+    # a resumed batch's wall time: its training up to the checkpoint, then this process's
+    start = time.perf_counter() - (0.0 if saved is None else saved["loop"].elapsed)
     train_lockstep(
         agent,
         envs,

@@ -361,6 +361,8 @@ def test_ge_eval_run_saves_each_local_job_every_10_minutes_unless_told_otherwise
 def test_a_batch_stopped_after_a_timed_checkpoint_resumes_with_checkpoints_off(
     tiny, tmp_path, monkeypatch
 ):
+    import torch
+
     import eval_protocols.lockstep as lockstep
 
     run(tiny, tmp_path / "whole")
@@ -376,11 +378,16 @@ def test_a_batch_stopped_after_a_timed_checkpoint_resumes_with_checkpoints_off(
     every_step = RunOptions(checkpoint_minutes=1e-9)
     stopped = run_protocol(protocol, out, progress=False, options=every_step)
     assert "done" not in stopped.values()
+    for path in out.rglob(".checkpoint-*"):  # as if each batch had trained 1000 s before it
+        saved = torch.load(path, weights_only=False)
+        saved["loop"].elapsed = 1000.0
+        torch.save(saved, path)
     monkeypatch.setattr(lockstep, "write_atomic", write)
     assert set(run_protocol(protocol, out, progress=False).values()) == {"done"}  # no checkpoints
     assert csv_bytes(out) == csv_bytes(tmp_path / "whole")
     summaries = [json.loads(p.read_text()) for p in out.glob("*/runs/*/seed-*.json")]
     assert all(s["resumed_at_env_step"] for s in summaries), summaries  # from where each stopped
+    assert all(1000 < s["wall_s"] < 1100 for s in summaries)  # the time before the stop counts
     assert not list(out.rglob(".checkpoint-*"))
 
 
