@@ -40,6 +40,11 @@ class RunOptions:
     tensorboard: Path | None = None
     """Where the driver writes TensorBoard scalars of each run as it finishes."""
 
+    @property
+    def checkpoints(self) -> bool:
+        """Whether jobs save checkpoints (every N iterations, every M minutes, or both)."""
+        return bool(self.checkpoint_every or self.checkpoint_minutes)
+
 
 @dataclass(frozen=True)
 class Job:
@@ -65,11 +70,6 @@ class Job:
         """Member ``index``'s file ``runs/<label>/seed-<s><suffix>``."""
         run, seed = self.members[index]
         return run_dir(self.out, self.protocol, run) / f"seed-{seed}{suffix}"
-
-    @property
-    def checkpoints(self) -> bool:
-        """Whether the job saves checkpoints."""
-        return bool(self.options.checkpoint_every or self.options.checkpoint_minutes)
 
     @property
     def checkpoint_path(self) -> Path:

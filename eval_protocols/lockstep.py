@@ -181,7 +181,7 @@ def _train_and_write(job: Job, seeds, episodes_done, files: Files) -> dict[str, 
         progress=False,
         seeds=list(range(count)),  # episodes name their member; the recorder maps it back
         eval_env_seeds=[s.eval_env_seed for s in seeds],
-        checkpoint=checkpoint if job.checkpoints else None,
+        checkpoint=checkpoint if job.options.checkpoints else None,
         checkpoint_every=job.options.checkpoint_every,
         checkpoint_seconds=60 * job.options.checkpoint_minutes,
         resume=None if saved is None else saved["loop"],

@@ -109,7 +109,7 @@ def run_protocols(
         for protocol in protocols:
             with open(Path(out) / protocol.name / "commands.txt", "a") as f:
                 f.write(command + "\n")
-    if (options.checkpoint_every or options.checkpoint_minutes) and executor == "ray":
+    if options.checkpoints and executor == "ray":
         raise ValueError(
             "checkpoints (--checkpoint-every, --checkpoint-minutes) need the local executor: a "
             "Ray task's checkpoints would stay on its node"
