@@ -10,10 +10,12 @@ what the report, the plots and the aggregate scores read of that agent's runs, a
   library versions) and its episodes as columns: each training episode's metric and env steps
   (episode ``e`` of iteration ``e // episodes_per_iteration``), and each greedy episode's
   training-episode number, metric and env steps; for a protocol that records state visits,
-  ``visits`` too: per training episode of the visits file, the states it visited (1 to N).
+  ``visits`` too: per training episode of the visits file, the states it visited (1 to N);
+  for an agent whose q has widths (GE, NoisyNet), ``final_widths``: the last row of its
+  training log's ``sigma_theta_<l>`` (layer l's mean weight std) and ``sigma_theta_max``.
 
 Return and length are left out: every figure and table reads the paper's metric. A file of a
-600-episode Figure 2 agent, 20 seeds, is 5-10 kB.
+600-episode Figure 2 agent, 20 seeds, is 5-12 kB.
 
 ``ge-eval report DIR --reference NAME`` and ``ge-eval plot DIR --reference NAME`` put the agents
 of ``NAME`` (a built-in protocol whose reference files ship with the package, or a folder of
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import gzip
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -46,6 +48,7 @@ REFERENCE_FORMAT = 1
 SUFFIX = ".json.gz"
 EXPERIMENT_KEYS = ("task", "budget", "window", "seeds", "seed_schedule")
 """What two sets of runs must share to be compared (``experiment``)."""
+WIDTH_PREFIX = "sigma_theta_"
 SUMMARY_FIELDS = (
     "algorithm",
     "resolved_config",
@@ -86,7 +89,18 @@ def _visited(visits: pd.DataFrame) -> dict[str, list]:
     }
 
 
-def _run_record(rows: pd.DataFrame, summary: dict, visits: pd.DataFrame) -> dict[str, Any]:
+def _final_widths(training: pd.DataFrame) -> dict[str, float]:
+    """A run's training-log widths (``sigma_theta_*``) at its last logged iteration."""
+    columns = [c for c in training.columns if c.startswith(WIDTH_PREFIX)]
+    if training.empty or not columns:
+        return {}
+    last = training.sort_values("iteration").iloc[-1]
+    return {c: float(last[c]) for c in columns if not pd.isna(last[c])}
+
+
+def _run_record(
+    rows: pd.DataFrame, summary: dict, visits: pd.DataFrame, training: pd.DataFrame
+) -> dict[str, Any]:
     train = rows[rows["phase"] == "train"].sort_values("episode")
     evals = rows[rows["phase"] == "eval"]
     record = {
@@ -104,6 +118,8 @@ def _run_record(rows: pd.DataFrame, summary: dict, visits: pd.DataFrame) -> dict
     }
     if not visits.empty:
         record["visits"] = _visited(visits)
+    if widths := _final_widths(training):
+        record["final_widths"] = widths
     return record
 
 
@@ -114,7 +130,7 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
     never stands for fewer runs than it says.
     """
     frame, summaries = load_results(folder), load_summaries(folder)
-    visits = load_sidecars(folder, "visits")
+    visits, training = load_sidecars(folder, "visits"), load_sidecars(folder, "training")
     if {s.get("seed_schedule", 1) for s in summaries.values()} != {SCHEDULE_VERSION}:
         raise ValueError(f"{folder}: its runs are not of seed schedule {SCHEDULE_VERSION}")
     written = []
@@ -123,7 +139,12 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
         if missing:
             raise ValueError(f"{folder}: agent {label!r} has no finished run of seeds {missing}")
         runs = [
-            _run_record(run, summaries.get((label, int(seed)), {}), _of_run(visits, label, seed))
+            _run_record(
+                run,
+                summaries.get((label, int(seed)), {}),
+                _of_run(visits, label, seed),
+                _of_run(training, label, seed),
+            )
             for seed, run in rows.groupby("seed", sort=True)
         ]
         record = {
@@ -156,6 +177,8 @@ class Reference:
 
     ``visits`` holds their state visits as ``load_sidecars(folder, "visits")`` gives a results
     folder's (agent, seed, episode, s1..sN of 0/1); empty when the protocol records none.
+    ``widths`` holds, per run whose q has widths, its final training-log widths (agent, seed,
+    sigma_theta_0, ..., sigma_theta_max); empty when no run has them.
     """
 
     name: str
@@ -163,6 +186,7 @@ class Reference:
     frame: pd.DataFrame
     summaries: dict[tuple[str, int], dict]
     visits: pd.DataFrame
+    widths: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def labels(self) -> list[str]:
@@ -221,7 +245,7 @@ def _rows(record: dict, run: dict) -> pd.DataFrame:
 def load_reference(name_or_path: str) -> Reference:
     """The reference runs of a shipped protocol (by name) or of a folder of reference files."""
     folder = _reference_folder(name_or_path)
-    frames, visits, summaries, experiments = [], [], {}, {}
+    frames, visits, widths, summaries, experiments = [], [], [], {}, {}
     for path in sorted(folder.glob(f"*{SUFFIX}")):
         record = json.loads(gzip.decompress(path.read_bytes()))
         if record.get("format") != REFERENCE_FORMAT:
@@ -235,12 +259,16 @@ def load_reference(name_or_path: str) -> Reference:
             summaries[(record["agent"], run["seed"])] = run["summary"]
             if "visits" in run:
                 visits.append(_visit_rows(record["agent"], run))
+            if "final_widths" in run:
+                widths.append(
+                    {"agent": record["agent"], "seed": run["seed"]} | run["final_widths"]
+                )
     first, *others = experiments.values()
     if any(other != first for other in others):
         raise ValueError(f"{folder}: its reference files ran different experiments")
     frame = pd.concat(frames, ignore_index=True)
     visited = pd.concat(visits, ignore_index=True) if visits else pd.DataFrame()
-    return Reference(name_or_path, first, frame, summaries, visited)
+    return Reference(name_or_path, first, frame, summaries, visited, pd.DataFrame(widths))
 
 
 def _visit_rows(label: str, run: dict) -> pd.DataFrame:

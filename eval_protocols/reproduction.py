@@ -23,6 +23,9 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   have no lucky starts).
 - ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
   of the first axis and a column per value of the second (Figure 5).
+- ``widths PROTOCOL``: per agent whose q has widths, the mean weight std sigma_theta of each
+  layer and the largest one at the end of training, mean [95% CI] over its runs (from the
+  training log's last row).
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
 - ``tuning PROTOCOL``: a tuned protocol's tuning budget per agent (grid points x tuning seeds,
   and whether every agent has the same) and the point tuning chose for each.
@@ -58,7 +61,7 @@ from eval_protocols.metrics import (
     probability_of_improvement,
     solve_threshold,
 )
-from eval_protocols.reference import Reference, experiment, load_reference
+from eval_protocols.reference import WIDTH_PREFIX, Reference, experiment, load_reference
 from eval_protocols.results import state_columns
 
 BLOCK = re.compile(
@@ -277,6 +280,35 @@ def visits_table(reference: Reference, protocol, ours: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def widths_table(reference: Reference, protocol) -> str:
+    """The ``widths`` block: each layer's mean sigma_theta and the largest at the end of training.
+
+    A row per agent whose runs logged widths; the last layer is the output layer.
+    """
+    widths = reference.widths
+    if widths.empty:
+        raise ValueError(f"{protocol.name}: no run of its reference files logged widths")
+    layers = sorted(
+        (c for c in widths.columns if c.startswith(WIDTH_PREFIX) and c[-1].isdigit()),
+        key=lambda c: int(c.removeprefix(WIDTH_PREFIX)),
+    )
+    names = [f"hidden layer {k + 1}" for k in range(len(layers) - 1)] + ["output layer"]
+    columns = [*layers, f"{WIDTH_PREFIX}max"]
+    lines = [
+        "| agent | runs | "
+        + " | ".join(f"{name}: mean sigma_theta [95% CI]" for name in names)
+        + " | largest sigma_theta, mean [95% CI] |",
+        "|---|---" + "|---" * len(columns) + "|",
+    ]
+    for agent in _agents(reference, protocol):
+        rows = widths[widths["agent"] == agent]
+        if rows.empty:
+            continue
+        cells = [_mean_cell(rows[c].dropna().to_numpy(), digits=3) for c in columns]
+        lines.append(f"| `{agent}` | {len(rows)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def cost_line(reference: Reference) -> str:
     """The ``cost`` block: runs, lockstep batches, their summed wall time, and the versions."""
     batches, versions = {}, set()
@@ -440,6 +472,7 @@ KINDS = {  # kind -> (its words after the kind, its options)
     "visits": ("PROTOCOL", "ours=LABEL"),
     "scores": ("PROTOCOL", "ours=LABEL[,LABEL]"),
     "grid": ("PROTOCOL AGENT", ""),
+    "widths": ("PROTOCOL", ""),
     "cost": ("PROTOCOL", ""),
     "tuning": ("PROTOCOL", ""),
     "figure": ("PROTOCOL PATH", ""),
@@ -493,6 +526,8 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
     tables = {"chain": chain_table, "visits": visits_table, "scores": scores_table}
     if block.kind in tables:
         return tables[block.kind](reference, protocol, options["ours"]), None
+    if block.kind == "widths":
+        return widths_table(reference, protocol), None
     return cost_line(reference), None
 
 

@@ -98,7 +98,7 @@ def state_columns(visits: pd.DataFrame) -> list[str]:
 
 
 def load_sidecars(folder: Path, kind: str) -> pd.DataFrame:
-    """Every run's ``seed-<s>.<kind>.csv`` (``visits``, ``trajectories``), with agent and seed."""
+    """Each run's ``seed-<s>.<kind>.csv`` (visits, trajectories, training), with agent and seed."""
     frames = []
     for path in sorted(Path(folder).glob(f"runs/*/seed-*.{kind}.csv")):
         frame = pd.read_csv(path)

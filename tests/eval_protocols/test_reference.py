@@ -2,6 +2,7 @@
 
 import json
 
+import pandas as pd
 import pytest
 import yaml
 
@@ -45,6 +46,12 @@ def test_a_reference_holds_what_the_report_reads_of_each_run(built_in):
         ours = frame.sort_values(["agent", "seed", "phase", "episode"])[column]
         assert list(theirs) == list(ours), column
     assert reference.summaries[("ge", 0)]["resolved_config"]["resample"] == 10
+    # the widths of the runs whose q has them, from their training logs' last rows
+    log = pd.read_csv(folder / "runs" / "ge" / "seed-1.training.csv").iloc[-1]
+    widths = reference.widths.set_index(["agent", "seed"])
+    assert sorted(widths.index.unique("agent")) == ["ge", "ge-paper", "noisynet", "noisynet-ge"]
+    for column in ("sigma_theta_0", "sigma_theta_2", "sigma_theta_max"):
+        assert widths.loc[("ge", 1), column] == log[column]
 
 
 def test_a_study_of_the_same_task_reports_beside_the_reference(built_in, tmp_path, capsys):

@@ -113,6 +113,48 @@ def made_up_reference(frame: pd.DataFrame, lucky: set, visits=None) -> Reference
     return Reference("made-up", {}, frame.assign(phase="train"), summaries, visits)
 
 
+def test_a_widths_table_gives_each_layers_final_width_over_the_runs_that_logged_one():
+    frame = pd.DataFrame(
+        [
+            {"agent": a, "seed": s, "episode": 0, "metric": 0.0}
+            for a in ("ge", "dqn")
+            for s in (0, 1)
+        ]
+    )
+    widths = pd.DataFrame(
+        [
+            {
+                "agent": "ge",
+                "seed": s,
+                "sigma_theta_0": 0.01,
+                "sigma_theta_1": w,
+                "sigma_theta_2": 2.0,
+            }
+            | {"sigma_theta_max": 10 * w}
+            for s, w in ((0, 0.5), (1, 1.5))
+        ]
+    )
+    reference = made_up_reference(frame, set())
+    reference = Reference("made-up", {}, reference.frame, reference.summaries, None, widths)
+    table = reproduction.widths_table(reference, spec.load("fig3c-sparse-acrobot"))
+    header, _, *rows = table.splitlines()
+    assert header.split(" | ")[2:] == [
+        "hidden layer 1: mean sigma_theta [95% CI]",
+        "hidden layer 2: mean sigma_theta [95% CI]",
+        "output layer: mean sigma_theta [95% CI]",
+        "largest sigma_theta, mean [95% CI] |",
+    ]
+    (row,) = rows  # dqn logged none
+    cells = row.split(" | ")
+    assert cells[:2] == ["| `ge`", "2"]
+    assert cells[2].startswith("0.010 [") and cells[3].startswith("1.000 [0.500, ")
+    assert cells[5].startswith("10.000 [")
+    with pytest.raises(ValueError, match="no run of its reference files logged widths"):
+        reproduction.widths_table(
+            made_up_reference(frame, set()), spec.load("fig3c-sparse-acrobot")
+        )
+
+
 def test_a_chain_table_counts_lucky_starts_apart_and_compares_on_seeds_neither_was_lucky_on():
     curves = {  # agent -> per seed, 60 episodes of return: seed 0 is a lucky start for both
         "ge-paper": [[11.0] * 60, [0.0] * 30 + [11.0] * 30, [0.0] * 60],
