@@ -140,6 +140,43 @@ def visit_trajectories(
     return {it: observations[iterations == it] for it in chosen}
 
 
+COVERAGE_CELLS = 30
+"""Cells per observation dimension of the grid on which visited observations are counted."""
+
+
+def visited_cells(
+    observations: np.ndarray, low: np.ndarray, high: np.ndarray, cells: int = COVERAGE_CELLS
+) -> np.ndarray:
+    """The cells of a grid over the box [low, high] that observations fall in (Figure 3d).
+
+    The box is cut into ``cells`` equal intervals per dimension; a point on or beyond an edge
+    counts in the edge's cell. How many cells a run's observations fall in measures how much
+    of the state space it covered.
+
+    Args:
+        observations: shape (K, D).
+        low: shape (D,), the box's lower bounds (an observation space's).
+        high: shape (D,), its upper bounds.
+        cells: intervals per dimension.
+
+    Returns:
+        The visited cells' flat indices (C-order over the D dimensions), sorted, each once.
+    """
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    points = np.asarray(observations, dtype=np.float64).reshape(-1, len(low))
+    index = np.floor((points - low) / (high - low) * cells).astype(np.int64).clip(0, cells - 1)
+    return np.unique(np.ravel_multi_index(tuple(index.T), (cells,) * len(low)))
+
+
+def cell_centres(
+    indices: np.ndarray, low: np.ndarray, high: np.ndarray, cells: int = COVERAGE_CELLS
+) -> np.ndarray:
+    """The centres of ``visited_cells``' cells, shape (len(indices), D)."""
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    index = np.stack(np.unravel_index(np.asarray(indices, dtype=np.int64), (cells,) * len(low)))
+    return low + (index.T + 0.5) * (high - low) / cells
+
+
 def final_scores(values: np.ndarray, window: int) -> np.ndarray:
     """Each run's mean over its last ``window`` episodes: shape (R, E) -> (R,)."""
     return np.asarray(values, dtype=np.float64)[:, -window:].mean(axis=1)

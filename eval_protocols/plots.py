@@ -536,6 +536,58 @@ def trajectories_figure(paths: pd.DataFrame, protocol, colours=None) -> plt.Figu
     return fig
 
 
+def coverage_figure(coverage: pd.DataFrame, grid: dict, protocol) -> plt.Figure:
+    """``coverage``: per agent and recorded iteration, the share of runs visiting each cell.
+
+    ``coverage`` has a row per (agent, seed, iteration, cell) a run visited, ``grid`` the
+    observation grid's bounds and cells per dimension (``reference.observation_grid``; two
+    dimensions: MountainCar's position and velocity). A row of panels per agent, a column per
+    recorded iteration (Figure 3d, from reference files).
+    """
+    low, high, cells = grid["low"], grid["high"], grid["cells"]
+    if len(low) != 2:
+        raise ValueError(f"coverage_figure draws 2-D observations; this grid has {len(low)}")
+    agents = [a for a in protocol.agents if a in set(coverage["agent"])]
+    agents += sorted(set(coverage["agent"]) - set(agents))
+    iterations = protocol.metrics.trajectory_iterations
+    fig, axes = plt.subplots(
+        len(agents),
+        len(iterations),
+        figsize=(4.5 * len(iterations) + 1.5, 3.2 * len(agents) + 0.8),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        layout="constrained",
+    )
+    for row, agent in enumerate(agents):
+        runs = coverage[coverage["agent"] == agent]
+        for ax, iteration in zip(axes[row], iterations, strict=True):
+            share = np.zeros(cells * cells)
+            np.add.at(share, runs.loc[runs["iteration"] == iteration, "cell"].to_numpy(), 1.0)
+            image = ax.imshow(
+                share.reshape(cells, cells).T / runs["seed"].nunique(),
+                origin="lower",
+                extent=(low[0], high[0], low[1], high[1]),
+                aspect="auto",
+                cmap="Blues",
+                vmin=0,
+                vmax=1,
+            )
+            ax.set_title(f"{agent}, iteration {iteration}")
+            ax.grid(False)
+        axes[row, 0].set_ylabel("velocity")
+    for ax in axes[-1]:
+        ax.set_xlabel("position")
+    fig.colorbar(image, ax=axes, label="share of runs that visited the cell", shrink=0.8)
+    fig.suptitle(protocol.description or protocol.name)
+    caption(
+        fig,
+        f"Cells: a {cells} x {cells} grid over the observation space; "
+        f"{seed_note(_seeds(coverage))} per agent.",
+    )
+    return fig
+
+
 def rliable_figures(protocol, frame: pd.DataFrame, colours=None) -> dict[str, plt.Figure]:
     """Rliable's interval estimates and performance profile of the final windowed metric.
 

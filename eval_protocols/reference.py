@@ -12,7 +12,10 @@ what the report, the plots and the aggregate scores read of that agent's runs, a
   training-episode number, metric and env steps; for a protocol that records state visits,
   ``visits`` too: per training episode of the visits file, the states it visited (1 to N);
   for an agent whose q has widths (GE, NoisyNet), ``final_widths``: the last row of its
-  training log's ``sigma_theta_<l>`` (layer l's mean weight std) and ``sigma_theta_max``.
+  training log's ``sigma_theta_<l>`` (layer l's mean weight std) and ``sigma_theta_max``;
+  for a protocol that records trajectories, ``coverage``: per recorded iteration, the cells of
+  a grid over the observation space (``coverage_grid``: its bounds and cells per dimension)
+  that the iteration's observations fell in.
 
 Return and length are left out: every figure and table reads the paper's metric. A file of a
 600-episode Figure 2 agent, 20 seeds, is 5-12 kB.
@@ -31,9 +34,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 
+from eval_protocols.metrics import COVERAGE_CELLS, visited_cells
 from eval_protocols.results import (
     RESULT_COLUMNS,
     load_results,
@@ -98,6 +103,37 @@ def _final_widths(training: pd.DataFrame) -> dict[str, float]:
     return {c: float(last[c]) for c in columns if not pd.isna(last[c])}
 
 
+def observation_grid(protocol) -> dict[str, Any]:
+    """The grid whose visited cells measure coverage: the env's observation bounds, cells."""
+    env = gym.make(protocol.env_id, **protocol.env_kwargs)
+    space = env.observation_space
+    env.close()
+    # each bound as its shortest decimal (a float32 -1.2 as -1.2, not -1.2000000476837158)
+    low, high = (np.array([float(str(v)) for v in b.ravel()]) for b in (space.low, space.high))
+    if not (np.isfinite(low).all() and np.isfinite(high).all()):
+        raise ValueError(
+            f"{protocol.name}: records trajectories, but {protocol.env_id}'s observation space "
+            "is unbounded, so no grid of it measures coverage"
+        )
+    return {"low": low.tolist(), "high": high.tolist(), "cells": COVERAGE_CELLS}
+
+
+def _coverage(trajectories: pd.DataFrame, grid: dict[str, Any]) -> dict[str, list]:
+    """A run's trajectories as the grid cells each recorded iteration visited."""
+    observations = [c for c in trajectories.columns if c.startswith("obs_")]
+    iterations = sorted(int(i) for i in trajectories["iteration"].unique())
+    cells = [
+        visited_cells(
+            trajectories.loc[trajectories["iteration"] == it, observations].to_numpy(),
+            grid["low"],
+            grid["high"],
+            grid["cells"],
+        ).tolist()
+        for it in iterations
+    ]
+    return {"iteration": iterations, "cells": cells}
+
+
 def _run_record(
     rows: pd.DataFrame, summary: dict, visits: pd.DataFrame, training: pd.DataFrame
 ) -> dict[str, Any]:
@@ -131,6 +167,8 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
     """
     frame, summaries = load_results(folder), load_summaries(folder)
     visits, training = load_sidecars(folder, "visits"), load_sidecars(folder, "training")
+    trajectories = load_sidecars(folder, "trajectories")
+    grid = observation_grid(protocol) if not trajectories.empty else None
     if {s.get("seed_schedule", 1) for s in summaries.values()} != {SCHEDULE_VERSION}:
         raise ValueError(f"{folder}: its runs are not of seed schedule {SCHEDULE_VERSION}")
     written = []
@@ -138,15 +176,17 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
         missing = sorted(set(protocol.seeds) - set(rows["seed"]))
         if missing:
             raise ValueError(f"{folder}: agent {label!r} has no finished run of seeds {missing}")
-        runs = [
-            _run_record(
+        runs = []
+        for seed, run in rows.groupby("seed", sort=True):
+            record = _run_record(
                 run,
                 summaries.get((label, int(seed)), {}),
                 _of_run(visits, label, seed),
                 _of_run(training, label, seed),
             )
-            for seed, run in rows.groupby("seed", sort=True)
-        ]
+            if grid is not None:
+                record["coverage"] = _coverage(_of_run(trajectories, label, seed), grid)
+            runs.append(record)
         record = {
             "format": REFERENCE_FORMAT,
             "protocol": protocol.name,
@@ -154,6 +194,7 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
             "agent": label,
             "algorithm": rows["algorithm"].iloc[0],
             **experiment(protocol),
+            **({"coverage_grid": grid} if grid is not None else {}),
             "runs": runs,
         }
         path = Path(out) / protocol.name / f"{label}{SUFFIX}"
@@ -178,7 +219,10 @@ class Reference:
     ``visits`` holds their state visits as ``load_sidecars(folder, "visits")`` gives a results
     folder's (agent, seed, episode, s1..sN of 0/1); empty when the protocol records none.
     ``widths`` holds, per run whose q has widths, its final training-log widths (agent, seed,
-    sigma_theta_0, ..., sigma_theta_max); empty when no run has them.
+    sigma_theta_0, ..., sigma_theta_max); empty when no run has them. ``coverage`` holds, for
+    a protocol that records trajectories, a row per cell each recorded iteration of each run
+    visited (agent, seed, iteration, cell) on the grid ``coverage_grid`` (bounds and cells per
+    dimension, ``observation_grid``); empty and None otherwise.
     """
 
     name: str
@@ -187,6 +231,8 @@ class Reference:
     summaries: dict[tuple[str, int], dict]
     visits: pd.DataFrame
     widths: pd.DataFrame = field(default_factory=pd.DataFrame)
+    coverage: pd.DataFrame = field(default_factory=pd.DataFrame)
+    coverage_grid: dict[str, Any] | None = None
 
     @property
     def labels(self) -> list[str]:
@@ -245,7 +291,8 @@ def _rows(record: dict, run: dict) -> pd.DataFrame:
 def load_reference(name_or_path: str) -> Reference:
     """The reference runs of a shipped protocol (by name) or of a folder of reference files."""
     folder = _reference_folder(name_or_path)
-    frames, visits, widths, summaries, experiments = [], [], [], {}, {}
+    frames, visits, widths, cells, summaries, experiments = [], [], [], [], {}, {}
+    grid = None
     for path in sorted(folder.glob(f"*{SUFFIX}")):
         record = json.loads(gzip.decompress(path.read_bytes()))
         if record.get("format") != REFERENCE_FORMAT:
@@ -263,12 +310,28 @@ def load_reference(name_or_path: str) -> Reference:
                 widths.append(
                     {"agent": record["agent"], "seed": run["seed"]} | run["final_widths"]
                 )
+            if "coverage" in run:
+                cells += _coverage_rows(record["agent"], run)
+        grid = record.get("coverage_grid", grid)
     first, *others = experiments.values()
     if any(other != first for other in others):
         raise ValueError(f"{folder}: its reference files ran different experiments")
     frame = pd.concat(frames, ignore_index=True)
     visited = pd.concat(visits, ignore_index=True) if visits else pd.DataFrame()
-    return Reference(name_or_path, first, frame, summaries, visited, pd.DataFrame(widths))
+    coverage = pd.DataFrame(cells, columns=["agent", "seed", "iteration", "cell"])
+    return Reference(
+        name_or_path, first, frame, summaries, visited, pd.DataFrame(widths), coverage, grid
+    )
+
+
+def _coverage_rows(label: str, run: dict) -> list[tuple[str, int, int, int]]:
+    """One reference run's visited cells as (agent, seed, iteration, cell) rows."""
+    coverage = run["coverage"]
+    return [
+        (label, run["seed"], iteration, cell)
+        for iteration, cells in zip(coverage["iteration"], coverage["cells"], strict=True)
+        for cell in cells
+    ]
 
 
 def _visit_rows(label: str, run: dict) -> pd.DataFrame:

@@ -23,6 +23,9 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   have no lucky starts).
 - ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
   of the first axis and a column per value of the second (Figure 5).
+- ``coverage PROTOCOL ours=LABEL``: per agent, how many cells of a grid over the observation
+  space each recorded iteration's training episodes visited, and P(LABEL > agent) on that
+  number over the seeds both ran (Figure 3d).
 - ``widths PROTOCOL``: per agent whose q has widths, the mean weight std sigma_theta of each
   layer and the largest one at the end of training, mean [95% CI] over its runs (from the
   training log's last row).
@@ -32,7 +35,8 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
 - ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies over the
-  runs that were not lucky starts; with a grid, its first grid agent's sensitivity)
+  runs that were not lucky starts; with trajectories, the share of runs visiting each cell of
+  the observation grid; with a grid, its first grid agent's sensitivity)
   drawn to PATH (a PNG, relative to the report). The PNG carries a digest of what it plots (each
   line's coordinates and label, the titles and axis labels; the bands derive from the same
   runs), which the check recomputes: a figure is checked without comparing pixels, so another
@@ -280,6 +284,41 @@ def visits_table(reference: Reference, protocol, ours: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def covered_cells(reference: Reference) -> dict[int, dict[str, dict[int, int]]]:
+    """Per recorded iteration and agent, each run's count of visited grid cells.
+
+    Returns ``{iteration: {agent: {seed: cells}}}``.
+    """
+    counts = reference.coverage.groupby(["iteration", "agent", "seed"]).size()
+    found: dict[int, dict[str, dict[int, int]]] = {}
+    for (iteration, agent, seed), count in counts.items():
+        found.setdefault(int(iteration), {}).setdefault(str(agent), {})[int(seed)] = int(count)
+    return found
+
+
+def coverage_table(reference: Reference, protocol, ours: str) -> str:
+    """The ``coverage`` block: the grid cells each recorded iteration visited, per agent."""
+    if reference.coverage_grid is None:
+        raise ValueError(f"{protocol.name}: its reference files hold no trajectories' cells")
+    grid = reference.coverage_grid
+    total = grid["cells"] ** len(grid["low"])
+    counts = covered_cells(reference)
+    header = "| agent | runs"
+    for iteration in counts:
+        header += (
+            f" | cells visited in iteration {iteration} (of {total}), mean [95% CI]"
+            f" | P({ours} > agent) there [95% CI], seeds"
+        )
+    lines = [header + " |", "|---|---" + "|---|---" * len(counts) + "|"]
+    for agent in _agents(reference, protocol, ours):
+        cells = [f"`{agent}`", str(len(next(iter(counts.values()))[agent]))]
+        for by_agent in counts.values():
+            cells.append(_mean_cell(list(by_agent[agent].values()), digits=1))
+            cells.append(_versus(by_agent, ours, agent, set()))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def widths_table(reference: Reference, protocol) -> str:
     """The ``widths`` block: each layer's mean sigma_theta and the largest at the end of training.
 
@@ -405,6 +444,8 @@ def _figure(reference: Reference, protocol):
     from eval_protocols import plots
 
     plots.sns.set_theme(style="whitegrid")
+    if not reference.coverage.empty:
+        return plots.coverage_figure(reference.coverage, reference.coverage_grid, protocol)
     if not reference.visits.empty:  # over the runs that were not lucky starts, as its table
         visits, lucky = reference.visits, lucky_runs(reference)
         kept = [run not in lucky for run in zip(visits["agent"], visits["seed"], strict=True)]
@@ -420,7 +461,7 @@ def _figure(reference: Reference, protocol):
 
 
 def figure_digest(fig) -> str:
-    """sha256 of what a figure plots: each line's coordinates and label, and its texts.
+    """sha256 of what a figure plots: each line's coordinates and label, images, its texts.
 
     Coordinates are rounded to 9 decimals (and -0.0 made 0.0); the bands (filled areas) are
     left out, as matplotlib's polygons for them may change between its versions, and they
@@ -434,6 +475,10 @@ def figure_digest(fig) -> str:
             digest.update(str(line.get_label()).encode())
             xy = np.round(np.asarray(line.get_xydata(), dtype=float), 9) + 0.0
             digest.update(xy.tobytes())
+        for image in ax.images:
+            digest.update(
+                (np.round(np.asarray(image.get_array(), dtype=float), 9) + 0.0).tobytes()
+            )
     digest.update("\n".join(t.get_text() for t in fig.texts).encode())
     return digest.hexdigest()
 
@@ -472,6 +517,7 @@ KINDS = {  # kind -> (its words after the kind, its options)
     "visits": ("PROTOCOL", "ours=LABEL"),
     "scores": ("PROTOCOL", "ours=LABEL[,LABEL]"),
     "grid": ("PROTOCOL AGENT", ""),
+    "coverage": ("PROTOCOL", "ours=LABEL"),
     "widths": ("PROTOCOL", ""),
     "cost": ("PROTOCOL", ""),
     "tuning": ("PROTOCOL", ""),
@@ -523,7 +569,12 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
         if protocol.tune is None:
             raise ValueError(f"line {block.line}: {protocol.name} has no tune section")
         return tuning_line(reference, protocol), None
-    tables = {"chain": chain_table, "visits": visits_table, "scores": scores_table}
+    tables = {
+        "chain": chain_table,
+        "visits": visits_table,
+        "coverage": coverage_table,
+        "scores": scores_table,
+    }
     if block.kind in tables:
         return tables[block.kind](reference, protocol, options["ours"]), None
     if block.kind == "widths":

@@ -5,6 +5,7 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -251,6 +252,51 @@ def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_p
     table = reproduction.visits_table(reference, protocol, "ge-paper")
     assert table.splitlines()[2].startswith("| `ge-paper` | 2 |")
     assert reference.summaries[("dqn", 0)]["lockstep_batch"] == ["dqn/seed-0", "dqn/seed-1"]
+
+
+def test_trajectories_travel_in_reference_files_as_the_grid_cells_each_iteration_visited(tmp_path):
+    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
+    assert main(["run", "fig3d-mountaincar-visits", "--out", str(tmp_path), *run]) == 0
+    folder = tmp_path / "fig3d-mountaincar-visits"
+    assert main(["reference", str(folder), "--out", str(tmp_path / "ref")]) == 0
+    reference = load_reference(str(tmp_path / "ref" / folder.name))
+    grid = reference.coverage_grid
+    assert grid == {"low": [-1.2, -0.07], "high": [0.6, 0.07], "cells": 30}
+    paths = load_sidecars(folder, "trajectories")
+    counts = reproduction.covered_cells(reference)
+    assert sorted(counts) == [0, 1] and sorted(counts[1]) == ["dqn", "ge"]
+    for (agent, seed, iteration), rows in paths.groupby(["agent", "seed", "iteration"]):
+        # the cells of the run's observations, counted here by hand on the 30 x 30 grid
+        cell = [
+            np.floor((rows[f"obs_{d}"] - grid["low"][d]) / (grid["high"][d] - grid["low"][d]) * 30)
+            .clip(0, 29)
+            .astype(int)
+            for d in (0, 1)
+        ]
+        assert counts[iteration][agent][seed] == len(set(zip(*cell, strict=True))) > 1
+    protocol = spec.load("fig3d-mountaincar-visits", scale="quick")
+    header, _, ge_row, dqn_row = reproduction.coverage_table(
+        reference, protocol, "ge"
+    ).splitlines()
+    assert "cells visited in iteration 1 (of 900), mean [95% CI]" in header
+    assert ge_row.startswith("| `ge` | 2 | ") and ge_row.endswith(" | - |")
+    assert dqn_row.split(" | ")[-1].endswith(", 2 seeds |")
+    fig = reproduction._figure(reference, protocol)
+    try:
+        titles = [ax.get_title() for ax in fig.axes if ax.images]
+        assert titles == [
+            "ge, iteration 0",
+            "ge, iteration 1",
+            "dqn, iteration 0",
+            "dqn, iteration 1",
+        ]
+        # each cell's shade: the share of ge's 2 runs whose iteration 0 visited it
+        cells = reference.coverage.query("agent == 'ge' and iteration == 0")["cell"]
+        shares = np.asarray(fig.axes[0].images[0].get_array()).T.ravel()
+        expected = np.bincount(cells, minlength=900) / 2
+        np.testing.assert_array_equal(shares, expected)
+    finally:
+        plt.close(fig)
 
 
 def test_the_visits_figure_leaves_out_the_lucky_starts_as_its_table_does():
