@@ -62,7 +62,8 @@ bench: $(STAMP)
 # the protocols REPRODUCTION.md reports
 REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2c-chain-n100 fig2d-visits-n128 \
   categorical-chain-n10 categorical-chain-n50 categorical-chain-n100 fig5-ge-hparams-sparse-cartpole \
-  fig3c-sparse-acrobot ge-needs-sparse-mountaincar ge-needs-sparse-acrobot
+  fig3c-sparse-acrobot ge-needs-sparse-mountaincar ge-needs-sparse-acrobot \
+  ge-needs-sparse-cartpole
 
 reproduce: $(STAMP)
 	$(BIN)/ge-eval run $(REPRODUCED) --out results --jobs 2
