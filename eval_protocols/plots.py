@@ -450,9 +450,9 @@ def folder_figures(folder: Path, protocol, reference=None) -> dict[str, plt.Figu
     """Every figure of a results folder, by file name (without suffix), one palette for all.
 
     With ``reference``, its agents join the curves, the visit frequencies and the aggregate
-    figures.
+    figures, and a reference's visited cells (Figure 3d) add a ``coverage`` figure of both.
     """
-    from eval_protocols.reference import beside, beside_visits, check_comparable
+    from eval_protocols.reference import beside, beside_coverage, beside_visits, check_comparable
     from eval_protocols.results import load_results, load_sidecars
 
     sns.set_theme(style="whitegrid")
@@ -470,6 +470,9 @@ def folder_figures(folder: Path, protocol, reference=None) -> dict[str, plt.Figu
     paths = load_sidecars(folder, "trajectories")
     if not paths.empty and protocol.metrics.trajectory_iterations:
         figures["trajectories"] = trajectories_figure(paths, protocol, colours)
+        if reference is not None and not reference.coverage.empty:
+            coverage = beside_coverage(paths, reference)
+            figures["coverage"] = coverage_figure(coverage, reference.coverage_grid, protocol)
     for label, axes_values in protocol.grid.items():
         fig = sensitivity_figure(frame, protocol, label, list(axes_values))
         if fig is not None:

@@ -387,6 +387,24 @@ def beside_visits(visits: pd.DataFrame, reference: Reference) -> pd.DataFrame:
     return pd.concat([visits, theirs], ignore_index=True)
 
 
+def beside_coverage(trajectories: pd.DataFrame, reference: Reference) -> pd.DataFrame:
+    """A folder's trajectories (``load_sidecars``) as coverage rows, the reference's added.
+
+    Both on the reference's grid, the reference's agents relabelled as ``beside`` relabels its
+    rows; the rows are (agent, seed, iteration, cell), as ``Reference.coverage``.
+    """
+    rows = [
+        (label, int(seed), iteration, cell)
+        for (label, seed), run in trajectories.groupby(["agent", "seed"], sort=True)
+        for iteration, cells in zip(*_coverage(run, reference.coverage_grid).values(), strict=True)
+        for cell in cells
+    ]
+    ours = pd.DataFrame(rows, columns=list(reference.coverage.columns))
+    rename = reference_labels(reference, ours["agent"])
+    theirs = reference.coverage.assign(agent=reference.coverage["agent"].map(rename))
+    return pd.concat([ours, theirs], ignore_index=True)
+
+
 def beside(frame: pd.DataFrame, summaries: dict, reference: Reference):
     """A folder's rows and summaries with the reference's added: (frame, summaries, labels).
 

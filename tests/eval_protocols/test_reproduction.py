@@ -297,6 +297,11 @@ def test_trajectories_travel_in_reference_files_as_the_grid_cells_each_iteration
         np.testing.assert_array_equal(shares, expected)
     finally:
         plt.close(fig)
+    figures = folder_figures(folder, protocol, reference)  # the reference's cells beside ours
+    titles = [ax.get_title() for ax in figures["coverage"].axes if ax.images]
+    for fig in figures.values():
+        plt.close(fig)
+    assert [t.split(",")[0] for t in titles[::2]] == ["ge", "dqn", "dqn-ref", "ge-ref"]
 
 
 def test_the_visits_figure_leaves_out_the_lucky_starts_as_its_table_does():
