@@ -168,15 +168,6 @@ def visited_cells(
     return np.unique(np.ravel_multi_index(tuple(index.T), (cells,) * len(low)))
 
 
-def cell_centres(
-    indices: np.ndarray, low: np.ndarray, high: np.ndarray, cells: int = COVERAGE_CELLS
-) -> np.ndarray:
-    """The centres of ``visited_cells``' cells, shape (len(indices), D)."""
-    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
-    index = np.stack(np.unravel_index(np.asarray(indices, dtype=np.int64), (cells,) * len(low)))
-    return low + (index.T + 0.5) * (high - low) / cells
-
-
 def final_scores(values: np.ndarray, window: int) -> np.ndarray:
     """Each run's mean over its last ``window`` episodes: shape (R, E) -> (R,)."""
     return np.asarray(values, dtype=np.float64)[:, -window:].mean(axis=1)

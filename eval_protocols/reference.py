@@ -178,15 +178,15 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
             raise ValueError(f"{folder}: agent {label!r} has no finished run of seeds {missing}")
         runs = []
         for seed, run in rows.groupby("seed", sort=True):
-            record = _run_record(
+            run_record = _run_record(
                 run,
                 summaries.get((label, int(seed)), {}),
                 _of_run(visits, label, seed),
                 _of_run(training, label, seed),
             )
             if grid is not None:
-                record["coverage"] = _coverage(_of_run(trajectories, label, seed), grid)
-            runs.append(record)
+                run_record["coverage"] = _coverage(_of_run(trajectories, label, seed), grid)
+            runs.append(run_record)
         record = {
             "format": REFERENCE_FORMAT,
             "protocol": protocol.name,
@@ -393,12 +393,10 @@ def beside_coverage(trajectories: pd.DataFrame, reference: Reference) -> pd.Data
     Both on the reference's grid, the reference's agents relabelled as ``beside`` relabels its
     rows; the rows are (agent, seed, iteration, cell), as ``Reference.coverage``.
     """
-    rows = [
-        (label, int(seed), iteration, cell)
-        for (label, seed), run in trajectories.groupby(["agent", "seed"], sort=True)
-        for iteration, cells in zip(*_coverage(run, reference.coverage_grid).values(), strict=True)
-        for cell in cells
-    ]
+    rows = []
+    for (label, seed), run in trajectories.groupby(["agent", "seed"], sort=True):
+        coverage = {"seed": int(seed), "coverage": _coverage(run, reference.coverage_grid)}
+        rows += _coverage_rows(str(label), coverage)
     ours = pd.DataFrame(rows, columns=list(reference.coverage.columns))
     rename = reference_labels(reference, ours["agent"])
     theirs = reference.coverage.assign(agent=reference.coverage["agent"].map(rename))
