@@ -216,6 +216,14 @@ def test_a_scores_table_has_a_p_column_per_ours_over_the_seeds_both_ran():
         reproduction.scores_table(made_up_reference(frame, set()), protocol, "ge,mine")
 
 
+def quick_reference(name: str, tmp_path: Path) -> tuple[Path, Reference]:
+    """A built-in protocol run at its quick scale, and the reference files written from it."""
+    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
+    assert main(["run", name, "--out", str(tmp_path), *run]) == 0
+    assert main(["reference", str(tmp_path / name), "--out", str(tmp_path / "ref")]) == 0
+    return tmp_path / name, load_reference(str(tmp_path / "ref" / name))
+
+
 def test_visited_states_count_only_the_first_episodes():
     visits = pd.DataFrame(
         [[1, 1, 0, 0, 0], [1, 1, 1, 1, 1]], columns=["s1", "s2", "s3", "s4", "s5"]
@@ -227,11 +235,7 @@ def test_visited_states_count_only_the_first_episodes():
 
 
 def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_path):
-    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
-    assert main(["run", "fig2d-visits-n128", "--out", str(tmp_path), *run]) == 0
-    folder = tmp_path / "fig2d-visits-n128"
-    assert main(["reference", str(folder), "--out", str(tmp_path / "ref")]) == 0
-    reference = load_reference(str(tmp_path / "ref" / "fig2d-visits-n128"))
+    folder, reference = quick_reference("fig2d-visits-n128", tmp_path)
     visits = load_sidecars(folder, "visits")
     order = ["agent", "seed", "episode"]
     got = reference.visits.sort_values(order).reset_index(drop=True)
@@ -255,11 +259,7 @@ def test_state_visits_travel_in_reference_files_and_count_each_runs_states(tmp_p
 
 
 def test_trajectories_travel_in_reference_files_as_the_grid_cells_each_iteration_visited(tmp_path):
-    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
-    assert main(["run", "fig3d-mountaincar-visits", "--out", str(tmp_path), *run]) == 0
-    folder = tmp_path / "fig3d-mountaincar-visits"
-    assert main(["reference", str(folder), "--out", str(tmp_path / "ref")]) == 0
-    reference = load_reference(str(tmp_path / "ref" / folder.name))
+    folder, reference = quick_reference("fig3d-mountaincar-visits", tmp_path)
     grid = reference.coverage_grid
     assert grid == {"low": [-1.2, -0.07], "high": [0.6, 0.07], "cells": 30}
     paths = load_sidecars(folder, "trajectories")
@@ -315,11 +315,7 @@ def test_the_visits_figure_leaves_out_the_lucky_starts_as_its_table_does():
 
 
 def test_a_grid_table_has_a_row_per_rho_and_a_column_per_sigma_with_each_points_mean(tmp_path):
-    run = ["--scale", "quick", *ONE_PROCESS, "--no-progress"]
-    assert main(["run", "fig5-ge-hparams-sparse-cartpole", "--out", str(tmp_path), *run]) == 0
-    folder = tmp_path / "fig5-ge-hparams-sparse-cartpole"
-    assert main(["reference", str(folder), "--out", str(tmp_path / "ref")]) == 0
-    reference = load_reference(str(tmp_path / "ref" / folder.name))
+    folder, reference = quick_reference("fig5-ge-hparams-sparse-cartpole", tmp_path)
     protocol = spec.load("fig5-ge-hparams-sparse-cartpole", scale="quick")
     lines = reproduction.grid_table(reference, protocol, "ge").splitlines()
     assert lines[0] == "| rho \\ sigma | sigma = 1e-05 | sigma = 0.1 |"
