@@ -12,7 +12,8 @@ what the report, the plots and the aggregate scores read of that agent's runs, a
   training-episode number, metric and env steps; for a protocol that records state visits,
   ``visits`` too: per training episode of the visits file, the states it visited (1 to N);
   for an agent whose q has widths (GE, NoisyNet), ``final_widths``: the last row of its
-  training log's ``sigma_theta_<l>`` (layer l's mean weight std) and ``sigma_theta_max``;
+  training log's ``sigma_theta_<l>`` (the mean std of layer l's weights and biases) and
+  ``sigma_theta_max``;
   for a protocol that records trajectories, ``coverage``: per recorded iteration, the cells of
   a grid over the observation space (``coverage_grid``: its bounds and cells per dimension)
   that the iteration's observations fell in.
@@ -103,18 +104,18 @@ def _final_widths(training: pd.DataFrame) -> dict[str, float]:
     return {c: float(last[c]) for c in columns if not pd.isna(last[c])}
 
 
-def observation_grid(protocol) -> dict[str, Any]:
-    """The grid whose visited cells measure coverage: the env's observation bounds, cells."""
+def observation_grid(protocol) -> dict[str, Any] | None:
+    """The grid whose visited cells measure coverage: the env's observation bounds, cells.
+
+    None for an observation space without finite bounds, which no grid covers.
+    """
     env = gym.make(protocol.env_id, **protocol.env_kwargs)
     space = env.observation_space
     env.close()
     # each bound as its shortest decimal (a float32 -1.2 as -1.2, not -1.2000000476837158)
     low, high = (np.array([float(str(v)) for v in b.ravel()]) for b in (space.low, space.high))
     if not (np.isfinite(low).all() and np.isfinite(high).all()):
-        raise ValueError(
-            f"{protocol.name}: records trajectories, but {protocol.env_id}'s observation space "
-            "is unbounded, so no grid of it measures coverage"
-        )
+        return None
     return {"low": low.tolist(), "high": high.tolist(), "cells": COVERAGE_CELLS}
 
 
@@ -312,6 +313,8 @@ def load_reference(name_or_path: str) -> Reference:
                 )
             if "coverage" in run:
                 cells += _coverage_rows(record["agent"], run)
+        if grid is not None and record.get("coverage_grid", grid) != grid:
+            raise ValueError(f"{folder}: its reference files count coverage on different grids")
         grid = record.get("coverage_grid", grid)
     first, *others = experiments.values()
     if any(other != first for other in others):

@@ -38,9 +38,9 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   runs that were not lucky starts; with trajectories, the share of runs visiting each cell of
   the observation grid; with a grid, its first grid agent's sensitivity)
   drawn to PATH (a PNG, relative to the report). The PNG carries a digest of what it plots (each
-  line's coordinates and label, the titles and axis labels; the bands derive from the same
-  runs), which the check recomputes: a figure is checked without comparing pixels, so another
-  matplotlib draws the same digest.
+  line's coordinates and label, each image's values, the titles and axis labels; the bands
+  derive from the same runs), which the check recomputes: a figure is checked without
+  comparing pixels, so another matplotlib draws the same digest.
 
 Intervals are 95% bootstrap CIs with a fixed seed (``eval_protocols.metrics``), so the same
 files always give the same text.
@@ -284,16 +284,23 @@ def visits_table(reference: Reference, protocol, ours: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def covered_cells(reference: Reference) -> dict[int, dict[str, dict[int, int]]]:
+def covered_cells(reference: Reference, protocol) -> dict[int, dict[str, dict[int, int]]]:
     """Per recorded iteration and agent, each run's count of visited grid cells.
 
-    Returns ``{iteration: {agent: {seed: cells}}}``.
+    Returns ``{iteration: {agent: {seed: cells}}}``, every run of the reference in each of the
+    protocol's recorded iterations (0 where a run has no cell there).
     """
-    counts = reference.coverage.groupby(["iteration", "agent", "seed"]).size()
-    found: dict[int, dict[str, dict[int, int]]] = {}
-    for (iteration, agent, seed), count in counts.items():
-        found.setdefault(int(iteration), {}).setdefault(str(agent), {})[int(seed)] = int(count)
-    return found
+    counts = reference.coverage.groupby(["iteration", "agent", "seed"]).size().to_dict()
+    runs = sorted(reference.summaries)
+    return {
+        iteration: {
+            agent: {
+                seed: counts.get((iteration, agent, seed), 0) for a, seed in runs if a == agent
+            }
+            for agent in _agents(reference, protocol)
+        }
+        for iteration in protocol.metrics.trajectory_iterations
+    }
 
 
 def coverage_table(reference: Reference, protocol, ours: str) -> str:
@@ -302,7 +309,7 @@ def coverage_table(reference: Reference, protocol, ours: str) -> str:
         raise ValueError(f"{protocol.name}: its reference files hold no trajectories' cells")
     grid = reference.coverage_grid
     total = grid["cells"] ** len(grid["low"])
-    counts = covered_cells(reference)
+    counts = covered_cells(reference, protocol)
     header = "| agent | runs"
     for iteration in counts:
         header += (
@@ -311,7 +318,7 @@ def coverage_table(reference: Reference, protocol, ours: str) -> str:
         )
     lines = [header + " |", "|---|---" + "|---|---" * len(counts) + "|"]
     for agent in _agents(reference, protocol, ours):
-        cells = [f"`{agent}`", str(len(next(iter(counts.values()))[agent]))]
+        cells = [f"`{agent}`", str(sum(a == agent for a, _ in reference.summaries))]
         for by_agent in counts.values():
             cells.append(_mean_cell(list(by_agent[agent].values()), digits=1))
             cells.append(_versus(by_agent, ours, agent, set()))

@@ -263,7 +263,8 @@ def test_trajectories_travel_in_reference_files_as_the_grid_cells_each_iteration
     grid = reference.coverage_grid
     assert grid == {"low": [-1.2, -0.07], "high": [0.6, 0.07], "cells": 30}
     paths = load_sidecars(folder, "trajectories")
-    counts = reproduction.covered_cells(reference)
+    protocol = spec.load("fig3d-mountaincar-visits", scale="quick")
+    counts = reproduction.covered_cells(reference, protocol)
     assert sorted(counts) == [0, 1] and sorted(counts[1]) == ["dqn", "ge"]
     for (agent, seed, iteration), rows in paths.groupby(["agent", "seed", "iteration"]):
         # the cells of the run's observations, counted here by hand on the 30 x 30 grid
@@ -274,7 +275,6 @@ def test_trajectories_travel_in_reference_files_as_the_grid_cells_each_iteration
             for d in (0, 1)
         ]
         assert counts[iteration][agent][seed] == len(set(zip(*cell, strict=True))) > 1
-    protocol = spec.load("fig3d-mountaincar-visits", scale="quick")
     header, _, ge_row, dqn_row = reproduction.coverage_table(
         reference, protocol, "ge"
     ).splitlines()
@@ -302,6 +302,17 @@ def test_trajectories_travel_in_reference_files_as_the_grid_cells_each_iteration
     for fig in figures.values():
         plt.close(fig)
     assert [t.split(",")[0] for t in titles[::2]] == ["ge", "dqn", "dqn-ref", "ge-ref"]
+
+
+def test_an_unbounded_observation_space_has_no_coverage_grid():
+    from types import SimpleNamespace
+
+    from eval_protocols.reference import observation_grid
+
+    cartpole = SimpleNamespace(env_id="SparseCartPole-v0", env_kwargs={})
+    assert observation_grid(cartpole) is None  # its velocities are unbounded
+    mountaincar = SimpleNamespace(env_id="SparseMountainCar-v0", env_kwargs={})
+    assert observation_grid(mountaincar)["cells"] == 30
 
 
 def test_the_visits_figure_leaves_out_the_lucky_starts_as_its_table_does():
