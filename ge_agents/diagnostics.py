@@ -1,4 +1,4 @@
-"""The learner's training log entry per seed: its mean loss, mean |Q| and the widths of q.
+"""The learner's training log entry per seed: mean loss, mean |Q|, dead units, widths of q.
 
 Logging reads the learner and draws no random numbers: a logged run is the run unlogged.
 """
@@ -16,6 +16,8 @@ if TYPE_CHECKING:
 
 RECENT_STATES = 256
 """Stored transitions the training log's mean |Q| is measured on."""
+DEAD_UNIT_STATES = 2000
+"""Stored transitions a hidden unit must stay off on to count as dead in the training log."""
 
 
 class Diagnostics:
@@ -33,7 +35,8 @@ class Diagnostics:
     def forget_values(self) -> None:
         """Drop the kept mean |Q| (after a load, the counters that key it may repeat)."""
         self._values: tuple = (None, None)
-        """((env_steps, updates), every seed's mean |Q|): one pass serves every seed's entry."""
+        """((env_steps, updates), (every seed's mean |Q|, dead units)): one pass serves every
+        seed's entry."""
 
     @torch.no_grad()
     def entry(self, learner: Learner, i: int) -> dict[str, float]:
@@ -42,18 +45,31 @@ class Diagnostics:
         ``loss``: the mean loss over the updates since the last entry (NaN if none);
         ``mean_abs_q``: the mean |Q| under the mean theta over the seed's last
         ``RECENT_STATES`` transitions, every action's value (a critic's: the stored action's;
-        NaN before any transition); and the ``widths`` of q.
+        NaN before any transition); ``dead_units_<l>``: the share of hidden layer l's units
+        that none of its last ``DEAD_UNIT_STATES`` transitions activates under the mean theta
+        (units that have stopped carrying anything; NaN before any transition); and the
+        ``widths`` of q.
         """
         count = self.loss_counts[i]
         entry = {"loss": self.loss_sums[i] / count if count else float("nan")}
         self.loss_sums[i], self.loss_counts[i] = 0.0, 0
+        hidden = len(learner.online.layers) - 1
         entry["mean_abs_q"] = float("nan")
+        entry |= {f"dead_units_{layer}": float("nan") for layer in range(hidden)}
         if len(learner.buffer):
             key = (learner.env_steps, learner.updates)
             if self._values[0] != key:
-                recent = min(len(learner.buffer), RECENT_STATES)
-                self._values = key, learner.mean_abs_q(recent)
-            entry["mean_abs_q"] = float(self._values[1][i])
+                stored = len(learner.buffer)
+                self._values = (
+                    key,
+                    (
+                        learner.mean_abs_q(min(stored, RECENT_STATES)),
+                        learner.dead_units(min(stored, DEAD_UNIT_STATES)),
+                    ),
+                )
+            mean_abs_q, dead = self._values[1]
+            entry["mean_abs_q"] = float(mean_abs_q[i])
+            entry |= {f"dead_units_{layer}": float(share) for layer, share in enumerate(dead[i])}
         return {**entry, **widths(learner.online, i)}
 
 

@@ -382,15 +382,28 @@ class Learner:
         """One seed's training log entry (``Diagnostics.entry``), and a fresh loss average."""
         return self.log.entry(self, seed_index)
 
-    def mean_abs_q(self, count: int) -> torch.Tensor:
-        """Every seed's mean |Q| (S,) under the mean theta over its last ``count`` transitions."""
+    def _recent_inputs(self, count: int) -> torch.Tensor:
+        """The network's inputs for every seed's last ``count`` stored transitions."""
         batch = {
             key: torch.from_numpy(self.buffer.latest(key, count)) for key in ("obs", "action")
         }
         if self.action_dim is None:
             batch["action"] = batch["action"].long()
-        out = self.online.q(self.online.cached_params(), self._inputs(batch), Noise.MEAN, None)
+        return self._inputs(batch)
+
+    def mean_abs_q(self, count: int) -> torch.Tensor:
+        """Every seed's mean |Q| (S,) under the mean theta over its last ``count`` transitions."""
+        inputs = self._recent_inputs(count)
+        out = self.online.q(self.online.cached_params(), inputs, Noise.MEAN, None)
         return self.returns.values(out).abs().flatten(1).mean(dim=1)
+
+    def dead_units(self, count: int) -> torch.Tensor:
+        """Per seed, each hidden layer's share of units its last ``count`` transitions leave off.
+
+        Under the mean theta; shape (S, hidden layers).
+        """
+        outputs = self.online.hidden_outputs(self._recent_inputs(count))
+        return torch.stack([(h <= 0).all(dim=1).double().mean(dim=1) for h in outputs], dim=1)
 
     def state(self, seed_index: int | None = None) -> dict[str, Any]:
         """Everything ``load`` restores, random streams included (not the replay buffer).

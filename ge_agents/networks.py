@@ -266,6 +266,15 @@ class QNetwork(nn.Module):
                 x = torch.relu(x)
         return self._outputs(x)
 
+    def hidden_outputs(self, obs: torch.Tensor) -> list[torch.Tensor]:
+        """Each hidden layer's ReLU outputs (S, B, width) for ``obs`` under the mean theta."""
+        locs, scales = self.cached_params()[:2]
+        x, outputs = obs, []
+        for i, layer in enumerate(self.layers[:-1]):
+            x = torch.relu(layer.forward(locs[i], scales[i], x, Noise.MEAN, None))
+            outputs.append(x)
+        return outputs
+
     def _outputs(self, x: torch.Tensor) -> torch.Tensor:
         """The last layer's (S, B, width) as (S, B, K, A), less the unread column if any."""
         return x[..., : self.num_outputs].unflatten(-1, (self.num_heads, self.num_actions))

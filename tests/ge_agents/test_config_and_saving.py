@@ -154,14 +154,32 @@ def test_the_training_log_entry_has_the_mean_abs_q_without_touching_the_random_s
     np.testing.assert_array_equal(*then)  # logging drew no random number
 
 
+@pytest.mark.parametrize("algorithm", ["ge", "dqn"])
+def test_the_training_log_entry_has_each_hidden_layers_share_of_dead_units(algorithm):
+    agent, env = chain_agent(algorithm, learning_starts=50)
+    assert np.isnan(agent.diagnostics()["dead_units_1"])  # nothing stored yet
+    run_steps(agent, env, 300)
+    x = torch.from_numpy(agent.buffer.data["obs"][0, :300])
+    entry, suffix = agent.diagnostics(), "_mu" if algorithm == "ge" else ""
+    for layer, params in enumerate(agent.online.cached_params()[0][:2]):
+        x = torch.relu(x @ params["weight" + suffix][0] + params["bias" + suffix][0])
+        dead = (x <= 0).all(dim=0).double().mean()  # the units no stored state turns on
+        assert entry[f"dead_units_{layer}"] == pytest.approx(float(dead), abs=1e-12)
+    assert "dead_units_2" not in entry  # the output layer has no ReLU
+    assert 0 < entry["dead_units_0"] + entry["dead_units_1"] < 2
+
+
 def test_each_seed_of_a_batch_logs_the_mean_abs_q_it_would_log_alone():
     from tests.ge_agents.helpers import run_lockstep
 
     _, batch = run_lockstep("ge", [0, 1, 2], 80, {"learning_starts": 50})
-    entries = [batch.diagnostics(i)["mean_abs_q"] for i in range(3)]
+    logged = [batch.diagnostics(i) for i in range(3)]
+    entries = [entry["mean_abs_q"] for entry in logged]
     for i, seed in enumerate([0, 1, 2]):
         _, alone = run_lockstep("ge", [seed], 80, {"learning_starts": 50})
-        assert entries[i] == pytest.approx(alone.diagnostics(0)["mean_abs_q"], rel=1e-6)
+        own = alone.diagnostics(0)
+        assert entries[i] == pytest.approx(own["mean_abs_q"], rel=1e-6)
+        assert logged[i]["dead_units_1"] == own["dead_units_1"]
     assert len(set(entries)) == 3
 
 
