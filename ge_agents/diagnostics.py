@@ -32,6 +32,14 @@ class Diagnostics:
         self.loss_sums += losses
         self.loss_counts += 1
 
+    def __setstate__(self, state: dict) -> None:
+        """An unpickled log (a checkpoint's) recomputes its kept values: they are a cache.
+
+        One pickled by an earlier version kept the mean |Q| alone.
+        """
+        self.__dict__.update(state)
+        self.forget_values()
+
     def forget_values(self) -> None:
         """Drop the kept mean |Q| (after a load, the counters that key it may repeat)."""
         self._values: tuple = (None, None)

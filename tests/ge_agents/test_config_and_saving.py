@@ -169,6 +169,20 @@ def test_the_training_log_entry_has_each_hidden_layers_share_of_dead_units(algor
     assert 0 < entry["dead_units_0"] + entry["dead_units_1"] < 2
 
 
+def test_a_training_log_unpickled_from_an_earlier_checkpoint_recomputes_its_kept_values():
+    import pickle
+
+    agent, env = chain_agent("ge", learning_starts=50)
+    run_steps(agent, env, 60)
+    expected = agent.diagnostics()
+    key, (mean_abs_q, _) = agent.log._values
+    agent.log._values = key, mean_abs_q  # what an earlier version kept: the mean |Q| alone
+    agent.log = pickle.loads(pickle.dumps(agent.log))
+    entry = agent.diagnostics()
+    assert entry["mean_abs_q"] == expected["mean_abs_q"]
+    assert entry["dead_units_1"] == expected["dead_units_1"]
+
+
 def test_each_seed_of_a_batch_logs_the_mean_abs_q_it_would_log_alone():
     from tests.ge_agents.helpers import run_lockstep
 
