@@ -11,9 +11,9 @@ what the report, the plots and the aggregate scores read of that agent's runs, a
   (episode ``e`` of iteration ``e // episodes_per_iteration``), and each greedy episode's
   training-episode number, metric and env steps; for a protocol that records state visits,
   ``visits`` too: per training episode of the visits file, the states it visited (1 to N);
-  for an agent whose q has widths (GE, NoisyNet), ``final_widths``: the last row of its
-  training log's ``sigma_theta_<l>`` (the mean std of layer l's weights and biases) and
-  ``sigma_theta_max``;
+  ``final_log``: the last row of its training log's ``dead_units_<l>`` (hidden layer l's share
+  of units no recent state activates) and, for a q with widths (GE, NoisyNet),
+  ``sigma_theta_<l>`` (the mean std of layer l's weights and biases) and ``sigma_theta_max``;
   for a protocol that records trajectories, ``coverage``: per recorded iteration, the cells of
   a grid over the observation space (``coverage_grid``: its bounds and cells per dimension)
   that the iteration's observations fell in.
@@ -54,7 +54,8 @@ REFERENCE_FORMAT = 1
 SUFFIX = ".json.gz"
 EXPERIMENT_KEYS = ("task", "budget", "window", "seeds", "seed_schedule")
 """What two sets of runs must share to be compared (``experiment``)."""
-WIDTH_PREFIX = "sigma_theta_"
+WIDTH_PREFIX, DEAD_UNITS_PREFIX = "sigma_theta_", "dead_units_"
+"""The training log's columns whose last row a reference keeps (``final_log``)."""
 SUMMARY_FIELDS = (
     "algorithm",
     "resolved_config",
@@ -95,9 +96,10 @@ def _visited(visits: pd.DataFrame) -> dict[str, list]:
     }
 
 
-def _final_widths(training: pd.DataFrame) -> dict[str, float]:
-    """A run's training-log widths (``sigma_theta_*``) at its last logged iteration."""
-    columns = [c for c in training.columns if c.startswith(WIDTH_PREFIX)]
+def _final_log(training: pd.DataFrame) -> dict[str, float]:
+    """A run's widths and dead units (``sigma_theta_*``, ``dead_units_*``) at its last log row."""
+    prefixes = (WIDTH_PREFIX, DEAD_UNITS_PREFIX)
+    columns = [c for c in training.columns if c.startswith(prefixes)]
     if training.empty or not columns:
         return {}
     last = training.sort_values("iteration").iloc[-1]
@@ -155,8 +157,8 @@ def _run_record(
     }
     if not visits.empty:
         record["visits"] = _visited(visits)
-    if widths := _final_widths(training):
-        record["final_widths"] = widths
+    if final := _final_log(training):
+        record["final_log"] = final
     return record
 
 
@@ -219,8 +221,9 @@ class Reference:
 
     ``visits`` holds their state visits as ``load_sidecars(folder, "visits")`` gives a results
     folder's (agent, seed, episode, s1..sN of 0/1); empty when the protocol records none.
-    ``widths`` holds, per run whose q has widths, its final training-log widths (agent, seed,
-    sigma_theta_0, ..., sigma_theta_max); empty when no run has them. ``coverage`` holds, for
+    ``final_log`` holds, per run, its training log's last widths and dead units (agent, seed,
+    sigma_theta_0, ..., sigma_theta_max, dead_units_0, ...; NaN where a run logged none);
+    empty when no run has them. ``coverage`` holds, for
     a protocol that records trajectories, a row per cell each recorded iteration of each run
     visited (agent, seed, iteration, cell) on the grid ``coverage_grid`` (bounds and cells per
     dimension, ``observation_grid``); empty and None otherwise.
@@ -231,7 +234,7 @@ class Reference:
     frame: pd.DataFrame
     summaries: dict[tuple[str, int], dict]
     visits: pd.DataFrame
-    widths: pd.DataFrame = field(default_factory=pd.DataFrame)
+    final_log: pd.DataFrame = field(default_factory=pd.DataFrame)
     coverage: pd.DataFrame = field(default_factory=pd.DataFrame)
     coverage_grid: dict[str, Any] | None = None
 
@@ -292,7 +295,7 @@ def _rows(record: dict, run: dict) -> pd.DataFrame:
 def load_reference(name_or_path: str) -> Reference:
     """The reference runs of a shipped protocol (by name) or of a folder of reference files."""
     folder = _reference_folder(name_or_path)
-    frames, visits, widths, cells, summaries, experiments = [], [], [], [], {}, {}
+    frames, visits, finals, cells, summaries, experiments = [], [], [], [], {}, {}
     grid = None
     for path in sorted(folder.glob(f"*{SUFFIX}")):
         record = json.loads(gzip.decompress(path.read_bytes()))
@@ -307,10 +310,8 @@ def load_reference(name_or_path: str) -> Reference:
             summaries[(record["agent"], run["seed"])] = run["summary"]
             if "visits" in run:
                 visits.append(_visit_rows(record["agent"], run))
-            if "final_widths" in run:
-                widths.append(
-                    {"agent": record["agent"], "seed": run["seed"]} | run["final_widths"]
-                )
+            if "final_log" in run:
+                finals.append({"agent": record["agent"], "seed": run["seed"]} | run["final_log"])
             if "coverage" in run:
                 cells += _coverage_rows(record["agent"], run)
         if grid is not None and record.get("coverage_grid", grid) != grid:
@@ -323,7 +324,7 @@ def load_reference(name_or_path: str) -> Reference:
     visited = pd.concat(visits, ignore_index=True) if visits else pd.DataFrame()
     coverage = pd.DataFrame(cells, columns=["agent", "seed", "iteration", "cell"])
     return Reference(
-        name_or_path, first, frame, summaries, visited, pd.DataFrame(widths), coverage, grid
+        name_or_path, first, frame, summaries, visited, pd.DataFrame(finals), coverage, grid
     )
 
 

@@ -29,6 +29,8 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
 - ``widths PROTOCOL``: per agent whose q has widths, the mean weight std sigma_theta of each
   layer and the largest one at the end of training, mean [95% CI] over its runs (from the
   training log's last row).
+- ``dead-units PROTOCOL``: per agent, each hidden layer's share of units that no recent stored
+  state activates under the mean theta at the end of training, mean [95% CI] over its runs.
 - ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
 - ``tuning PROTOCOL``: a tuned protocol's tuning budget per agent (grid points x tuning seeds,
   and whether every agent has the same) and the point tuning chose for each.
@@ -65,7 +67,13 @@ from eval_protocols.metrics import (
     probability_of_improvement,
     solve_threshold,
 )
-from eval_protocols.reference import WIDTH_PREFIX, Reference, experiment, load_reference
+from eval_protocols.reference import (
+    DEAD_UNITS_PREFIX,
+    WIDTH_PREFIX,
+    Reference,
+    experiment,
+    load_reference,
+)
 from eval_protocols.results import state_columns
 
 BLOCK = re.compile(
@@ -331,13 +339,8 @@ def widths_table(reference: Reference, protocol) -> str:
 
     A row per agent whose runs logged widths; the last layer is the output layer.
     """
-    widths = reference.widths
-    if widths.empty:
-        raise ValueError(f"{protocol.name}: no run of its reference files logged widths")
-    layers = sorted(
-        (c for c in widths.columns if c.startswith(WIDTH_PREFIX) and c[-1].isdigit()),
-        key=lambda c: int(c.removeprefix(WIDTH_PREFIX)),
-    )
+    widths = _final_columns(reference, protocol, WIDTH_PREFIX, "widths")
+    layers = [c for c in widths.columns if c != f"{WIDTH_PREFIX}max"]
     names = [f"hidden layer {k + 1}" for k in range(len(layers) - 1)] + ["output layer"]
     columns = [*layers, f"{WIDTH_PREFIX}max"]
     lines = [
@@ -346,13 +349,54 @@ def widths_table(reference: Reference, protocol) -> str:
         + " | largest sigma_theta, mean [95% CI] |",
         "|---|---" + "|---" * len(columns) + "|",
     ]
+    lines += _final_rows(reference, protocol, widths, columns)
+    return "\n".join(lines) + "\n"
+
+
+def dead_units_table(reference: Reference, protocol) -> str:
+    """The ``dead-units`` block: each hidden layer's share of dead units at the end of training.
+
+    A row per agent whose runs logged them.
+    """
+    dead = _final_columns(reference, protocol, DEAD_UNITS_PREFIX, "dead units")
+    lines = [
+        "| agent | runs | "
+        + " | ".join(
+            f"hidden layer {k + 1}: share of dead units [95% CI]" for k in range(dead.shape[1])
+        )
+        + " |",
+        "|---|---" + "|---" * dead.shape[1] + "|",
+    ]
+    lines += _final_rows(reference, protocol, dead, list(dead.columns))
+    return "\n".join(lines) + "\n"
+
+
+def _final_columns(reference: Reference, protocol, prefix: str, what: str):
+    """The ``final_log`` columns of ``prefix`` in layer order, indexed by agent and seed.
+
+    ``ValueError`` when no run logged them.
+    """
+    final = reference.final_log
+    columns = [c for c in final.columns if c.startswith(prefix)]
+    if not columns or final[columns].isna().all().all():
+        raise ValueError(f"{protocol.name}: no run of its reference files logged {what}")
+    layers = sorted((c for c in columns if c[-1].isdigit()), key=lambda c: int(c.split("_")[-1]))
+    ordered = layers + [c for c in columns if c not in layers]
+    return final.set_index(["agent", "seed"])[ordered]
+
+
+def _final_rows(reference: Reference, protocol, values, columns: list[str]) -> list[str]:
+    """A table row per agent with values: its runs, and per column mean [95% CI] over them."""
+    lines = []
     for agent in _agents(reference, protocol):
-        rows = widths[widths["agent"] == agent]
+        if agent not in values.index.unique("agent"):
+            continue
+        rows = values.loc[agent].dropna(how="all")
         if rows.empty:
             continue
         cells = [_mean_cell(rows[c].dropna().to_numpy(), digits=3) for c in columns]
         lines.append(f"| `{agent}` | {len(rows)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def cost_line(reference: Reference) -> str:
@@ -526,6 +570,7 @@ KINDS = {  # kind -> (its words after the kind, its options)
     "grid": ("PROTOCOL AGENT", ""),
     "coverage": ("PROTOCOL", "ours=LABEL"),
     "widths": ("PROTOCOL", ""),
+    "dead-units": ("PROTOCOL", ""),
     "cost": ("PROTOCOL", ""),
     "tuning": ("PROTOCOL", ""),
     "figure": ("PROTOCOL PATH", ""),
@@ -586,6 +631,8 @@ def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
         return tables[block.kind](reference, protocol, options["ours"]), None
     if block.kind == "widths":
         return widths_table(reference, protocol), None
+    if block.kind == "dead-units":
+        return dead_units_table(reference, protocol), None
     return cost_line(reference), None
 
 

@@ -46,12 +46,14 @@ def test_a_reference_holds_what_the_report_reads_of_each_run(built_in):
         ours = frame.sort_values(["agent", "seed", "phase", "episode"])[column]
         assert list(theirs) == list(ours), column
     assert reference.summaries[("ge", 0)]["resolved_config"]["resample"] == 10
-    # the widths of the runs whose q has them, from their training logs' last rows
-    log = pd.read_csv(folder / "runs" / "ge" / "seed-1.training.csv").iloc[-1]
-    widths = reference.widths.set_index(["agent", "seed"])
-    assert sorted(widths.index.unique("agent")) == ["ge", "ge-paper", "noisynet", "noisynet-ge"]
-    for column in ("sigma_theta_0", "sigma_theta_2", "sigma_theta_max"):
-        assert widths.loc[("ge", 1), column] == log[column]
+    # each run's widths (where its q has them) and dead units, from its training log's last row
+    final = reference.final_log.set_index(["agent", "seed"])
+    widths = final["sigma_theta_0"].notna().groupby(level="agent").all()
+    assert sorted(widths[widths].index) == ["ge", "ge-paper", "noisynet", "noisynet-ge"]
+    for agent, columns in (("ge", ["sigma_theta_0", "sigma_theta_max"]), ("dqn", [])):
+        log = pd.read_csv(folder / "runs" / agent / "seed-1.training.csv").iloc[-1]
+        for column in [*columns, "dead_units_0", "dead_units_1"]:
+            assert final.loc[(agent, 1), column] == log[column]
 
 
 def test_a_study_of_the_same_task_reports_beside_the_reference(built_in, tmp_path, capsys):

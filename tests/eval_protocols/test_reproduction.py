@@ -150,6 +150,16 @@ def test_a_widths_table_gives_each_layers_final_width_over_the_runs_that_logged_
     assert cells[:2] == ["| `ge`", "2"]
     assert cells[2].startswith("0.010 [") and cells[3].startswith("1.000 [0.500, ")
     assert cells[5].startswith("10.000 [")
+    dead = widths.assign(dead_units_0=[0.25, 0.75], dead_units_1=[0.5, 0.5])
+    reference = Reference("made-up", {}, reference.frame, reference.summaries, None, dead)
+    header, _, row = reproduction.dead_units_table(
+        reference, spec.load("fig3c-sparse-acrobot")
+    ).splitlines()
+    assert header.split(" | ")[2:] == [
+        "hidden layer 1: share of dead units [95% CI]",
+        "hidden layer 2: share of dead units [95% CI] |",
+    ]
+    assert row.startswith("| `ge` | 2 | 0.500 [0.250, 0.750] | 0.500 [0.500, 0.500] |")
     with pytest.raises(ValueError, match="no run of its reference files logged widths"):
         reproduction.widths_table(
             made_up_reference(frame, set()), spec.load("fig3c-sparse-acrobot")
