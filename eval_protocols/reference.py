@@ -314,9 +314,12 @@ def load_reference(name_or_path: str) -> Reference:
                 finals.append({"agent": record["agent"], "seed": run["seed"]} | run["final_log"])
             if "coverage" in run:
                 cells += _coverage_rows(record["agent"], run)
-        if grid is not None and record.get("coverage_grid", grid) != grid:
-            raise ValueError(f"{folder}: its reference files count coverage on different grids")
-        grid = record.get("coverage_grid", grid)
+        if (theirs := record.get("coverage_grid")) is not None:
+            if grid not in (None, theirs):
+                raise ValueError(
+                    f"{folder}: its reference files count coverage on different grids"
+                )
+            grid = theirs
     first, *others = experiments.values()
     if any(other != first for other in others):
         raise ValueError(f"{folder}: its reference files ran different experiments")
