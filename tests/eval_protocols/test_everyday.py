@@ -77,7 +77,7 @@ TWO_JOBS = tiny_protocol(
         "dqn": agent_entry("dqn", hidden_sizes=[32], learning_starts=50),
     },
     seeds=2,
-    budget={"iterations": 20, "episodes_per_iteration": 10},
+    budget={"iterations": 8, "episodes_per_iteration": 10},  # ~10 s a job: Ctrl-C comes at ~2 s
     metrics=None,
     scales=None,
 )

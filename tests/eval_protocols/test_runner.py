@@ -280,13 +280,14 @@ def test_a_ray_cluster_started_elsewhere_sends_every_file_home(tiny, tmp_path):
         subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True)
 
 
+ITERATIONS = 8  # a checkpoint after each: the sweep is killed after the second
 LONG = tiny_protocol(
     name="long-chain",
     description=None,
     env=chain(30),
     agents={"ge": agent_entry("ge", hidden_sizes=[32], learning_starts=50)},
     seeds=2,
-    budget={"iterations": 20, "episodes_per_iteration": 10, "eval_episodes": 1},
+    budget={"iterations": ITERATIONS, "episodes_per_iteration": 10, "eval_episodes": 1},
     metrics={"window": 10, "state_visits": True},
     scales=None,
 )
@@ -328,7 +329,7 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
         (tmp_path / "whole" / "long-chain" / "runs" / "ge" / "seed-0.json").read_text()
     )
     assert whole["resumed_at_env_step"] is None
-    assert 0 < summary["resumed_at_env_step"] < 20 * 10 * 39  # from the checkpoint, not from 0
+    assert 0 < summary["resumed_at_env_step"] < ITERATIONS * 10 * 39  # from the checkpoint, not from 0
     left = [p.name for p in out.rglob(".*")]
     assert left == [], left  # no temporary file, no checkpoint of the finished runs
 

@@ -8,7 +8,9 @@ import ge_envs  # noqa: F401
 from ge_agents import ALGORITHMS, make_agent
 from tests.ge_agents.helpers import chain_agent, run_lockstep, run_steps, task_agent, task_env
 
-LOCKSTEP_STEPS = 2000
+LOCKSTEP_STEPS = 1000
+"""With the default learning_starts of 500: 500 updates, five target syncs and dozens of episodes
+per seed, where a batch-mate's leak or a reduction in another order shows from the first update."""
 
 
 @pytest.mark.parametrize("algorithm", list(ALGORITHMS))
