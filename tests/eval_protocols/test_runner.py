@@ -329,7 +329,8 @@ def test_a_sweep_killed_after_two_checkpoints_resumes_to_the_uninterrupted_files
         (tmp_path / "whole" / "long-chain" / "runs" / "ge" / "seed-0.json").read_text()
     )
     assert whole["resumed_at_env_step"] is None
-    assert 0 < summary["resumed_at_env_step"] < ITERATIONS * 10 * 39  # from the checkpoint, not from 0
+    resumed_at = summary["resumed_at_env_step"]
+    assert 0 < resumed_at < ITERATIONS * 10 * 39  # from the checkpoint, not from 0
     left = [p.name for p in out.rglob(".*")]
     assert left == [], left  # no temporary file, no checkpoint of the finished runs
 
