@@ -192,12 +192,14 @@ def _resampled(matrices: Sequence[np.ndarray], reps: int) -> list[np.ndarray]:
     """Stratified bootstrap resamples of (runs x tasks) matrices, (reps, runs, tasks), as rliable.
 
     Drawn as rliable draws them: for each resample in turn, each matrix's run indices per task
-    from numpy's global RNG (``StratifiedBootstrap.update_indices``).
+    from numpy's global RNG (``StratifiedBootstrap.update_indices``). Its
+    ``np.random.choice(runs, shape)`` draws what ``np.random.randint(0, runs, shape)`` draws, at
+    a fraction of the call's cost.
     """
     indices = [[] for _ in matrices]
     for _ in range(reps):
         for drawn, matrix in zip(indices, matrices, strict=True):
-            drawn.append(np.random.choice(matrix.shape[0], matrix.shape, replace=True))
+            drawn.append(np.random.randint(0, matrix.shape[0], size=matrix.shape))
     return [
         matrix[np.stack(drawn), np.arange(matrix.shape[1])]
         for drawn, matrix in zip(indices, matrices, strict=True)

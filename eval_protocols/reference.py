@@ -269,27 +269,20 @@ def _rows(record: dict, run: dict) -> pd.DataFrame:
     """One reference run as results rows (``RESULT_COLUMNS``; return, length, wall_s empty)."""
     per_iteration = record["budget"]["episodes_per_iteration"]
     train, evals = run["train"], run["eval"]
-    episodes = list(range(len(train["metric"]))) + evals["episode"]
-    frame = pd.DataFrame(
-        {
-            "episode": episodes,
-            "metric": train["metric"] + evals["metric"],
-            "env_steps": train["env_steps"] + evals["env_steps"],
-            "phase": ["train"] * len(train["metric"]) + ["eval"] * len(evals["metric"]),
-        }
-    )
-    frame["iteration"] = frame["episode"] // per_iteration
-    fields = {
+    episodes = np.array(list(range(len(train["metric"]))) + evals["episode"])
+    columns = {
         "protocol": record["protocol"],
         "env_id": record["task"]["id"],
         "agent": record["agent"],
         "algorithm": record["algorithm"],
         "seed": run["seed"],
+        "episode": episodes,
+        "iteration": episodes // per_iteration,
+        "metric": train["metric"] + evals["metric"],
+        "env_steps": train["env_steps"] + evals["env_steps"],
+        "phase": ["train"] * len(train["metric"]) + ["eval"] * len(evals["metric"]),
     }
-    for column in RESULT_COLUMNS:
-        if column not in frame:
-            frame[column] = fields.get(column, float("nan"))
-    return frame[list(RESULT_COLUMNS)]
+    return pd.DataFrame({c: columns.get(c, float("nan")) for c in RESULT_COLUMNS})
 
 
 def load_reference(name_or_path: str) -> Reference:

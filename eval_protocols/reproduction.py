@@ -50,6 +50,7 @@ files always give the same text.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import re
 from dataclasses import dataclass
@@ -592,16 +593,23 @@ def _parsed(block: Block) -> tuple[list[str], dict[str, str]]:
     return words, options
 
 
-def render(block: Block, root: Path, draw: bool) -> tuple[str, str | None]:
+def _sources(name: str) -> tuple[Reference, spec.Protocol]:
+    """A protocol's shipped reference runs and its protocol file."""
+    return load_reference(name), spec.load(name)
+
+
+def render(block: Block, root: Path, draw: bool, sources=_sources) -> tuple[str, str | None]:
     """A block's text recomputed, and for a figure whether its PNG's digest still holds.
 
     Returns (text, problem): ``problem`` names a figure whose PNG is missing or plots other
     numbers (None otherwise). With ``draw`` the figure is written instead of checked.
+    ``sources(name)`` gives a protocol's (reference, protocol); a report's blocks share one
+    cached loader, since several blocks read each protocol.
     """
     words, options = _parsed(block)
     if block.kind == "bandit":
         return bandit_table(bandit.read()), None
-    reference, protocol = load_reference(words[0]), spec.load(words[0])
+    reference, protocol = sources(words[0])
     if reference.experiment != experiment(protocol, reference.experiment["seed_schedule"]):
         raise ValueError(
             f"line {block.line}: the shipped reference files of {protocol.name} ran another "
@@ -642,9 +650,9 @@ def check(path: Path) -> list[str]:
     One line each; an empty list: every number and figure holds.
     """
     path = Path(path)
-    problems = []
+    problems, sources = [], functools.cache(_sources)
     for block in blocks(path.read_text()):
-        body, problem = render(block, path.parent, draw=False)
+        body, problem = render(block, path.parent, draw=False, sources=sources)
         if body != block.body:
             problems.append(
                 f"{path.name} line {block.line}: '{block.spec}' differs from its files"
@@ -658,9 +666,9 @@ def write(path: Path) -> int:
     """Recompute every block of the report and draw its figures; the number of blocks."""
     path = Path(path)
     text = path.read_text()
-    found = blocks(text)
+    found, sources = blocks(text), functools.cache(_sources)
     for block in reversed(found):  # from the end, so earlier offsets stay valid
-        body, _ = render(block, path.parent, draw=True)
+        body, _ = render(block, path.parent, draw=True, sources=sources)
         text = text[: block.start] + body + text[block.end :]
     path.write_text(text)
     return len(found)
