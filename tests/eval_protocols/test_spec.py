@@ -44,6 +44,7 @@ def test_the_paper_figures_are_all_shipped():
         "fig4c-sparse-invertedpendulum",
         "fig4d-sparse-inverteddoublependulum",
         "fig5-ge-hparams-sparse-cartpole",
+        "ge-hidden-prior-sparse-acrobot",
         "ge-needs-sparse-acrobot",
         "ge-needs-sparse-cartpole",
         "ge-needs-sparse-mountaincar",
