@@ -43,14 +43,14 @@ def process_pools_in_tests_marked_pool(request, monkeypatch):
 
 
 LONGEST_FILES = (  # seconds per file, measured on 2 cores (one per xdist worker), longest first
-    "tests/ge_agents/test_reproducibility.py",  # 214
-    "tests/eval_protocols/test_demo.py",  # 171
-    "tests/ge_agents/test_actor_critic_learning.py",  # 124
-    "tests/ge_agents/test_sparse_acrobot.py",  # 119
-    "tests/ge_agents/test_sparse_mountaincar.py",  # 86
-    "tests/ge_agents/test_widths.py",  # 46
-    "tests/ge_agents/test_cli.py",  # 42
-    "tests/eval_protocols/test_runner.py",  # 40
+    "tests/eval_protocols/test_demo.py",  # 230
+    "tests/ge_agents/test_actor_critic_learning.py",  # 135
+    "tests/ge_agents/test_sparse_acrobot.py",  # 127
+    "tests/ge_agents/test_reproducibility.py",  # 110
+    "tests/ge_agents/test_sparse_mountaincar.py",  # 88
+    "tests/ge_agents/test_widths.py",  # 56
+    "tests/ge_agents/test_bandit_posterior.py",  # 33
+    "tests/ge_agents/test_learning.py",  # 33
 )
 
 
