@@ -383,7 +383,18 @@ def _final_columns(reference: Reference, protocol, prefix: str, what: str):
         raise ValueError(f"{protocol.name}: no run of its reference files logged {what}")
     layers = sorted((c for c in columns if c[-1].isdigit()), key=lambda c: int(c.split("_")[-1]))
     ordered = layers + [c for c in columns if c not in layers]
-    return final.set_index(["agent", "seed"])[ordered]
+    table = final.set_index(["agent", "seed"])[ordered]
+    logged = {  # agent -> the layers its runs logged (none: an agent without them, say DQN)
+        agent: tuple(c for c in layers if rows[c].notna().any())
+        for agent, rows in table.groupby(level="agent")
+    }
+    if len({depth for depth in logged.values() if depth}) > 1:
+        found = "; ".join(f"{agent}: {len(depth)}" for agent, depth in logged.items() if depth)
+        raise ValueError(
+            f"{protocol.name}: its agents logged {what} of different numbers of layers "
+            f"({found}); a table's columns are the layers of one architecture"
+        )
+    return table
 
 
 def _final_rows(reference: Reference, protocol, values, columns: list[str]) -> list[str]:

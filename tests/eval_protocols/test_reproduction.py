@@ -164,6 +164,12 @@ def test_a_widths_table_gives_each_layers_final_width_over_the_runs_that_logged_
         reproduction.widths_table(
             made_up_reference(frame, set()), spec.load("fig3c-sparse-acrobot")
         )
+    shallower = pd.concat(  # a one-hidden-layer agent beside ge: its columns would be others
+        [widths, pd.DataFrame([{"agent": "dqn", "seed": 0, "sigma_theta_0": 0.1}])]
+    )
+    reference = Reference("made-up", {}, reference.frame, reference.summaries, None, shallower)
+    with pytest.raises(ValueError, match=r"different numbers of layers \(dqn: 1; ge: 3\)"):
+        reproduction.widths_table(reference, spec.load("fig3c-sparse-acrobot"))
 
 
 def test_a_chain_table_counts_lucky_starts_apart_and_compares_on_seeds_neither_was_lucky_on():
