@@ -53,6 +53,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -388,7 +389,7 @@ def _final_columns(reference: Reference, protocol, prefix: str, what: str):
         agent: tuple(c for c in layers if rows[c].notna().any())
         for agent, rows in table.groupby(level="agent")
     }
-    if len({depth for depth in logged.values() if depth}) > 1:
+    if len({len(depth) for depth in logged.values() if depth}) > 1:
         found = "; ".join(f"{agent}: {len(depth)}" for agent, depth in logged.items() if depth)
         raise ValueError(
             f"{protocol.name}: its agents logged {what} of different numbers of layers "
@@ -609,7 +610,12 @@ def _sources(name: str) -> tuple[Reference, spec.Protocol]:
     return load_reference(name), spec.load(name)
 
 
-def render(block: Block, root: Path, draw: bool, sources=_sources) -> tuple[str, str | None]:
+def render(
+    block: Block,
+    root: Path,
+    draw: bool,
+    sources: Callable[[str], tuple[Reference, spec.Protocol]] = _sources,
+) -> tuple[str, str | None]:
     """A block's text recomputed, and for a figure whether its PNG's digest still holds.
 
     Returns (text, problem): ``problem`` names a figure whose PNG is missing or plots other
@@ -661,7 +667,8 @@ def check(path: Path) -> list[str]:
     One line each; an empty list: every number and figure holds.
     """
     path = Path(path)
-    problems, sources = [], functools.cache(_sources)
+    problems = []
+    sources = functools.cache(_sources)
     for block in blocks(path.read_text()):
         body, problem = render(block, path.parent, draw=False, sources=sources)
         if body != block.body:
@@ -677,7 +684,8 @@ def write(path: Path) -> int:
     """Recompute every block of the report and draw its figures; the number of blocks."""
     path = Path(path)
     text = path.read_text()
-    found, sources = blocks(text), functools.cache(_sources)
+    found = blocks(text)
+    sources = functools.cache(_sources)
     for block in reversed(found):  # from the end, so earlier offsets stay valid
         body, _ = render(block, path.parent, draw=True, sources=sources)
         text = text[: block.start] + body + text[block.end :]

@@ -77,7 +77,9 @@ TWO_JOBS = tiny_protocol(
         "dqn": agent_entry("dqn", hidden_sizes=[32], learning_starts=50),
     },
     seeds=2,
-    budget={"iterations": 8, "episodes_per_iteration": 10},  # ~10 s a job: Ctrl-C comes at ~2 s
+    # Long enough that no job ends before Ctrl-C, 2 s after the workers start: at 8 iterations
+    # dqn's job took 4.8 s and ge's 7.6 s on a busy 2-core machine, so 12 leave room on a fast one.
+    budget={"iterations": 12, "episodes_per_iteration": 10},
     metrics=None,
     scales=None,
 )

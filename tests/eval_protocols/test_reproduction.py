@@ -164,12 +164,26 @@ def test_a_widths_table_gives_each_layers_final_width_over_the_runs_that_logged_
         reproduction.widths_table(
             made_up_reference(frame, set()), spec.load("fig3c-sparse-acrobot")
         )
-    shallower = pd.concat(  # a one-hidden-layer agent beside ge: its columns would be others
-        [widths, pd.DataFrame([{"agent": "dqn", "seed": 0, "sigma_theta_0": 0.1}])]
+
+
+def test_a_widths_or_dead_units_table_refuses_agents_of_different_depths():
+    agents = ("ge", "noisynet")
+    frame = pd.DataFrame([{"agent": a, "seed": 0, "episode": 0, "metric": 0.0} for a in agents])
+    logged = pd.DataFrame(  # ge: two hidden layers and the output; noisynet: one hidden layer
+        [
+            {"agent": "ge", "seed": 0, "sigma_theta_0": 0.01, "sigma_theta_1": 0.02}
+            | {"sigma_theta_2": 0.03, "dead_units_0": 0.5, "dead_units_1": 0.5},
+            {"agent": "noisynet", "seed": 0, "sigma_theta_0": 0.01, "sigma_theta_1": 0.02}
+            | {"dead_units_0": 0.5},
+        ]
     )
-    reference = Reference("made-up", {}, reference.frame, reference.summaries, None, shallower)
-    with pytest.raises(ValueError, match=r"different numbers of layers \(dqn: 1; ge: 3\)"):
-        reproduction.widths_table(reference, spec.load("fig3c-sparse-acrobot"))
+    made_up = made_up_reference(frame, set())
+    reference = Reference("made-up", {}, made_up.frame, made_up.summaries, None, logged)
+    protocol = spec.load("fig3c-sparse-acrobot")
+    with pytest.raises(ValueError, match=r"widths of different numbers of layers \(ge: 3; no"):
+        reproduction.widths_table(reference, protocol)
+    with pytest.raises(ValueError, match=r"dead units of different numbers of layers \(ge: 2;"):
+        reproduction.dead_units_table(reference, protocol)
 
 
 def test_a_chain_table_counts_lucky_starts_apart_and_compares_on_seeds_neither_was_lucky_on():

@@ -8,9 +8,10 @@ import ge_envs  # noqa: F401
 from ge_agents import ALGORITHMS, make_agent
 from tests.ge_agents.helpers import chain_agent, run_lockstep, run_steps, task_agent, task_env
 
-LOCKSTEP_STEPS = 1000
-"""With the default learning_starts of 500: 500 updates, five target syncs and dozens of episodes
-per seed, where a batch-mate's leak or a reduction in another order shows from the first update."""
+LOCKSTEP_STEPS = 1100
+"""With the default learning_starts of 500: about 600 updates, six hard target syncs (soft updates
+every step for the ddpg family), dozens of episodes per seed, and the replay buffer's growth past
+its first 1,024 rows, where a batch-mate's leak or a reduction in another order would show."""
 
 
 @pytest.mark.parametrize("algorithm", list(ALGORITHMS))
