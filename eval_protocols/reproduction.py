@@ -385,12 +385,12 @@ def _final_columns(reference: Reference, protocol, prefix: str, what: str):
     layers = sorted((c for c in columns if c[-1].isdigit()), key=lambda c: int(c.split("_")[-1]))
     ordered = layers + [c for c in columns if c not in layers]
     table = final.set_index(["agent", "seed"])[ordered]
-    logged = {  # agent -> the layers its runs logged (none: an agent without them, say DQN)
-        agent: tuple(c for c in layers if rows[c].notna().any())
+    depths = {  # agent -> how many layers its runs logged (0: none, say DQN's widths)
+        agent: int(rows[layers].notna().any().sum())
         for agent, rows in table.groupby(level="agent")
     }
-    if len({len(depth) for depth in logged.values() if depth}) > 1:
-        found = "; ".join(f"{agent}: {len(depth)}" for agent, depth in logged.items() if depth)
+    if len({depth for depth in depths.values() if depth}) > 1:
+        found = "; ".join(f"{agent}: {depth}" for agent, depth in depths.items() if depth)
         raise ValueError(
             f"{protocol.name}: its agents logged {what} of different numbers of layers "
             f"({found}); a table's columns are the layers of one architecture"
@@ -654,10 +654,9 @@ def render(
     }
     if block.kind in tables:
         return tables[block.kind](reference, protocol, options["ours"]), None
-    if block.kind == "widths":
-        return widths_table(reference, protocol), None
-    if block.kind == "dead-units":
-        return dead_units_table(reference, protocol), None
+    final_log_tables = {"widths": widths_table, "dead-units": dead_units_table}
+    if block.kind in final_log_tables:
+        return final_log_tables[block.kind](reference, protocol), None
     return cost_line(reference), None
 
 
