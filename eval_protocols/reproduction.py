@@ -36,6 +36,9 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   and whether every agent has the same) and the point tuning chose for each.
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
+- ``verdicts``: each ``## `` section's verdict (the bold words opening one of its paragraphs),
+  linked to its section, and the paper's figures (the built-in ``fig*`` protocols) whose
+  protocols no block of the report reads yet.
 - ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies over the
   runs that were not lucky starts; with trajectories, the share of runs visiting each cell of
   the observation grid; with a grid, its first grid agent's sensitivity)
@@ -61,6 +64,7 @@ import numpy as np
 
 from eval_protocols import bandit, spec, tuning
 from eval_protocols.bandit import THOMPSON
+from eval_protocols.builtins import builtin_names
 from eval_protocols.metrics import (
     aggregate_scores,
     episodes_to_solve,
@@ -84,6 +88,9 @@ BLOCK = re.compile(
 )
 DIGEST_KEY = "Description"
 """The PNG text chunk holding a figure's digest."""
+SECTION = re.compile(r"^## (?P<title>.+)$", re.M)
+VERDICT = re.compile(r"^\*\*(?P<verdict>[^*]+?)\.?\*\*", re.M)
+"""A verdict: the bold words that open a paragraph of a section (a trailing full stop dropped)."""
 
 
 @dataclass(frozen=True)
@@ -473,6 +480,49 @@ def tuning_line(reference: Reference, protocol) -> str:
     return f"{tuning.budget_line(protocol)} Chosen: {'; '.join(chosen)}.\n"
 
 
+def reported_protocols(text: str) -> set[str]:
+    """The protocols that a report's blocks read."""
+    return {
+        _arguments(b)[0][0]
+        for b in blocks(text)
+        if KINDS.get(b.kind, ("",))[0].startswith("PROTOCOL")
+    }
+
+
+def section_verdicts(text: str) -> list[tuple[str, str]]:
+    """Each ``## `` section's title and verdict, in order; sections without one are left out."""
+    heads = list(SECTION.finditer(text))
+    ends = [h.start() for h in heads[1:]] + [len(text)]
+    found = []
+    for head, end in zip(heads, ends, strict=True):
+        verdict = VERDICT.search(text, head.end(), end)
+        if verdict:
+            found.append((head["title"].strip(), verdict["verdict"]))
+    return found
+
+
+def anchor(title: str) -> str:
+    """The link target GitHub gives a heading: lower case, punctuation dropped, spaces as ``-``."""
+    return "#" + re.sub(r"[^\w\- ]", "", title.lower()).replace(" ", "-")
+
+
+def verdicts_table(text: str) -> str:
+    """The ``verdicts`` block: each section's verdict, and the figures not reported yet."""
+    lines = ["| section | verdict |", "|---|---|"]
+    lines += [
+        f"| [{title}]({anchor(title)}) | {verdict} |" for title, verdict in section_verdicts(text)
+    ]
+    pending = sorted(n for n in builtin_names() if n.startswith("fig"))
+    pending = [n for n in pending if n not in reported_protocols(text)]
+    if pending:
+        names = ", ".join(f"`{n}`" for n in pending)
+        lines += [
+            "",
+            f"Protocols of the paper's figures that this report does not cover yet: {names}.",
+        ]
+    return "\n".join(lines) + "\n"
+
+
 def bandit_table(record: dict) -> str:
     """The ``bandit`` block: the study's setting, and each agent's cumulative regret.
 
@@ -588,6 +638,7 @@ KINDS = {  # kind -> (its words after the kind, its options)
     "tuning": ("PROTOCOL", ""),
     "figure": ("PROTOCOL PATH", ""),
     "bandit": ("", ""),
+    "verdicts": ("", ""),
 }
 
 
@@ -615,17 +666,21 @@ def render(
     root: Path,
     draw: bool,
     sources: Callable[[str], tuple[Reference, spec.Protocol]] = _sources,
+    report: str = "",
 ) -> tuple[str, str | None]:
     """A block's text recomputed, and for a figure whether its PNG's digest still holds.
 
     Returns (text, problem): ``problem`` names a figure whose PNG is missing or plots other
     numbers (None otherwise). With ``draw`` the figure is written instead of checked.
     ``sources(name)`` gives a protocol's (reference, protocol); a report's blocks share one
-    cached loader, since several blocks read each protocol.
+    cached loader, since several blocks read each protocol. ``report`` is the whole report's
+    text, which a ``verdicts`` block reads.
     """
     words, options = _parsed(block)
     if block.kind == "bandit":
         return bandit_table(bandit.read()), None
+    if block.kind == "verdicts":
+        return verdicts_table(report), None
     reference, protocol = sources(words[0])
     if reference.experiment != experiment(protocol, reference.experiment["seed_schedule"]):
         raise ValueError(
@@ -666,10 +721,10 @@ def check(path: Path) -> list[str]:
     One line each; an empty list: every number and figure holds.
     """
     path = Path(path)
-    problems = []
+    problems, text = [], path.read_text()
     sources = functools.cache(_sources)
-    for block in blocks(path.read_text()):
-        body, problem = render(block, path.parent, draw=False, sources=sources)
+    for block in blocks(text):
+        body, problem = render(block, path.parent, draw=False, sources=sources, report=text)
         if body != block.body:
             problems.append(
                 f"{path.name} line {block.line}: '{block.spec}' differs from its files"
@@ -686,7 +741,7 @@ def write(path: Path) -> int:
     found = blocks(text)
     sources = functools.cache(_sources)
     for block in reversed(found):  # from the end, so earlier offsets stay valid
-        body, _ = render(block, path.parent, draw=True, sources=sources)
+        body, _ = render(block, path.parent, draw=True, sources=sources, report=text)
         text = text[: block.start] + body + text[block.end :]
     path.write_text(text)
     return len(found)

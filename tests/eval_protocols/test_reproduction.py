@@ -39,8 +39,7 @@ def test_the_repository_report_matches_its_shipped_reference_files():
 def test_make_reproduce_reruns_every_protocol_the_report_reports():
     makefile = (ROOT / "Makefile").read_text()
     listed = re.search(r"^REPRODUCED := (.*?)\n\n", makefile, re.M | re.S).group(1)
-    report = reproduction.blocks((ROOT / "REPRODUCTION.md").read_text())
-    reported = {reproduction._arguments(b)[0][0] for b in report if b.kind != "bandit"}
+    reported = reproduction.reported_protocols((ROOT / "REPRODUCTION.md").read_text())
     assert reported == set(listed.replace("\\\n", " ").split())
 
 
@@ -104,6 +103,50 @@ def test_a_block_of_an_unknown_kind_or_form_names_the_kinds(spec_, tmp_path):
     assert "visits PROTOCOL ours=LABEL; scores PROTOCOL ours=LABEL[,LABEL]; grid PROTOCOL" in str(
         error.value
     )
+
+
+VERDICTS = """# A report
+
+<!-- reproduce: verdicts -->
+<!-- /reproduce -->
+
+## Chain MDP, N = 10 (Figure 2a)
+
+<!-- reproduce: cost fig2a-chain-n10 -->
+<!-- /reproduce -->
+
+**Partly reproduced.** Text.
+
+## Beyond the paper: a section without a verdict
+
+Text with **bold words** inside a paragraph.
+
+## Figure 5: GE's sensitivity to rho and sigma (Sparse CartPole)
+
+**Reproduced, with a condition.** Text.
+"""
+
+
+def test_a_verdicts_block_links_each_sections_verdict_and_names_the_figures_not_reported(tmp_path):
+    path = tmp_path / "REPORT.md"
+    path.write_text(VERDICTS)
+    reproduction.write(path)
+    block = reproduction.blocks(path.read_text())[0].body.splitlines()
+    assert block[:4] == [
+        "| section | verdict |",
+        "|---|---|",
+        "| [Chain MDP, N = 10 (Figure 2a)](#chain-mdp-n--10-figure-2a) | Partly reproduced |",
+        "| [Figure 5: GE's sensitivity to rho and sigma (Sparse CartPole)]"
+        "(#figure-5-ges-sensitivity-to-rho-and-sigma-sparse-cartpole) | Reproduced, with a "
+        "condition |",
+    ]
+    pending = block[-1].removeprefix(
+        "Protocols of the paper's figures that this report does not cover yet: "
+    )
+    assert "`fig2b-chain-n50`" in pending and "`fig2a-chain-n10`" not in pending
+    assert reproduction.check(path) == []
+    path.write_text(path.read_text().replace("**Partly reproduced.**", "**Reproduced.**"))
+    assert reproduction.check(path) == ["REPORT.md line 3: 'verdicts' differs from its files"]
 
 
 def made_up_reference(frame: pd.DataFrame, lucky: set, visits=None) -> Reference:
