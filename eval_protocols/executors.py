@@ -14,8 +14,10 @@ import signal
 import socket
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from multiprocessing import resource_tracker
+from multiprocessing.managers import SyncManager
 from pathlib import Path
 
 import torch
@@ -40,12 +42,33 @@ def _one_thread() -> None:
     torch.set_flush_denormal(True)
 
 
+def _end_with(driver: int) -> None:
+    """End this process soon after ``driver``, its parent, has ended, however it ended.
+
+    A driver killed (``kill``, out of memory) cannot stop its workers: they would train on
+    unseen, and a rerun would train their jobs again beside them, on the same cores and files.
+    A watcher checks the parent once a second (each file a worker writes is atomic).
+    """
+
+    def watch() -> None:
+        while os.getppid() == driver:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="end-with-driver", daemon=True).start()
+
+
 def _worker_init() -> None:
     _one_thread()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops its workers itself
     # A worker's bars are off, but tqdm's default lock is a named semaphore that a worker
     # stopped by Ctrl-C would leak (Python then warns about it at exit): use a thread lock.
     tqdm.set_lock(threading.RLock())
+
+
+def _pool_worker_init(driver: int) -> None:
+    _end_with(driver)  # Ray ends its own workers
+    _worker_init()
 
 
 def _run_jobs(
@@ -143,10 +166,15 @@ def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm)
     with contextlib.ExitStack() as stack:
         try:
             with _ctrl_c_held():
-                manager = stack.enter_context(context.Manager())
+                manager = SyncManager(ctx=context)
+                manager.start(_end_with, (os.getpid(),))
+                stack.enter_context(manager)
                 pool = stack.enter_context(
                     concurrent.futures.ProcessPoolExecutor(
-                        jobs, mp_context=context, initializer=_worker_init
+                        jobs,
+                        mp_context=context,
+                        initializer=_pool_worker_init,
+                        initargs=(os.getpid(),),
                     )
                 )
                 queue = manager.Queue()  # workers report finished episodes for the bar

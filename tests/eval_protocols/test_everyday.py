@@ -183,6 +183,35 @@ def test_ctrl_c_while_the_workers_still_start_prints_the_one_line_and_no_traceba
     assert err.splitlines() == ["ge-eval: interrupted: 0 runs finished, rerun to resume"], err
 
 
+@pytest.mark.slow
+@pytest.mark.pool
+def test_the_workers_of_a_killed_sweep_end_with_it(write_protocol, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = write_protocol(TWO_JOBS)
+    command = [sys.executable, "-m", "eval_protocols.cli", "run", str(path)]
+    process = subprocess.Popen([*command, "--out", str(tmp_path), "--jobs", "2", "--no-progress"])
+    deadline = time.monotonic() + 60
+    while len(_children(process.pid)) < 3 and time.monotonic() < deadline:  # 2 workers, 1 manager
+        time.sleep(0.1)
+    time.sleep(2.0)  # the workers are training
+    children = _children(process.pid)
+    assert len(children) >= 3, children
+    process.send_signal(signal.SIGKILL)  # no handler runs: the driver cannot stop its workers
+    process.wait()
+    deadline = time.monotonic() + GENEROUS_STOP_BOUND_S
+    while [pid for pid in children if _alive(pid)] and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = [pid for pid in children if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"{len(left)} of the sweep's processes outlived it"
+    assert not list(tmp_path.rglob("seed-*.csv"))  # no job had finished, none went on to
+
+
 def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():
     import subprocess
     import sys
