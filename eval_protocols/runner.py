@@ -10,8 +10,10 @@ instead of idling at the end of each protocol. The order changes no file.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Sequence
+import os
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import yaml
@@ -58,6 +60,36 @@ def write_protocol(protocol: Protocol, out: Path) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def _sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
+    """Hold each results folder for this sweep alone; ``ValueError`` if another sweep holds one.
+
+    Two sweeps into one folder would train the same runs twice and write the same files. The
+    lock is the system's (``flock`` on the folder), dropped when the process ends, however it
+    ends.
+    """
+    try:
+        import fcntl
+    except ImportError:  # Windows: no advisory locks on folders
+        yield
+        return
+    with contextlib.ExitStack() as held:
+        for folder in folders:
+            folder.mkdir(parents=True, exist_ok=True)
+            descriptor = os.open(folder, os.O_RDONLY)
+            held.callback(os.close, descriptor)
+            try:
+                fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise ValueError(
+                    f"{folder}: another ge-eval run is writing there; let it finish (or stop it) "
+                    "and rerun, which resumes where it stopped"
+                ) from None
+            except OSError:  # a file system without such locks (some NFS): run unguarded
+                continue
+        yield
+
+
 def run_protocol(
     protocol: Protocol,
     out: Path,
@@ -85,8 +117,8 @@ def run_protocols(
     """Run every unfinished job of several protocols on one pool, longest expected job first.
 
     Each protocol writes its files exactly as it would alone. Nothing runs if two protocols share
-    a name or an ``out`` folder holds a different version of one or runs of another seed
-    schedule (``ValueError``). Protocols
+    a name, an ``out`` folder holds a different version of one or runs of another seed schedule,
+    or another sweep is writing into one of their folders (``ValueError``). Protocols
     with a ``tune`` section first run their tuning sweeps (all on one pool), then each tuned
     agent is evaluated at its chosen point (``eval_protocols.tuning``).
 
@@ -100,39 +132,41 @@ def run_protocols(
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise ValueError(f"protocol {repeated[0]!r} is given twice; names must differ")
-    for protocol in protocols:
-        for folder in (Path(out) / protocol.name, Path(out) / protocol.name / "tuning"):
-            check_one_schedule(folder, version=SCHEDULE_VERSION)
-    for protocol in protocols:
-        write_protocol(protocol, out)
-    if command is not None:  # what ran here, one line per invocation
-        for protocol in protocols:
-            with open(Path(out) / protocol.name / "commands.txt", "a") as f:
-                f.write(command + "\n")
     if options.checkpoints and executor == "ray":
         raise ValueError(
             "checkpoints (--checkpoint-every, --checkpoint-minutes) need the local executor: a "
             "Ray task's checkpoints would stay on its node"
         )
-    for protocol in protocols:
-        clean_stale_files(protocol, out)
-        if protocol.tune:
-            clean_stale_files(protocol.tuning(), out)
-    how = (out, jobs, executor, address, progress, options)
-    results: dict[str, dict[str, str]] = {name: {} for name in names}
-    tuning = [p.tuning() for p in protocols if p.tune]
-    if tuning:
-        for name, statuses in _run_jobs(tuning, *how).items():
-            results[name].update({f"tuning/{key}": status for key, status in statuses.items()})
-    evaluation = []
-    for protocol in protocols:
-        if protocol.tune:
-            protocol = _chosen_evaluation(protocol, out, results[protocol.name])
-        if protocol.agents:
-            evaluation.append(protocol)
-    for name, statuses in _run_jobs(evaluation, *how).items():
-        results[name].update(statuses)
-    return results
+    out = Path(out)
+    with _sole_sweep([out / name for name in names]):
+        for protocol in protocols:
+            for folder in (out / protocol.name, out / protocol.name / "tuning"):
+                check_one_schedule(folder, version=SCHEDULE_VERSION)
+        for protocol in protocols:
+            write_protocol(protocol, out)
+        if command is not None:  # what ran here, one line per invocation
+            for protocol in protocols:
+                with open(out / protocol.name / "commands.txt", "a") as f:
+                    f.write(command + "\n")
+        for protocol in protocols:
+            clean_stale_files(protocol, out)
+            if protocol.tune:
+                clean_stale_files(protocol.tuning(), out)
+        how = (out, jobs, executor, address, progress, options)
+        results: dict[str, dict[str, str]] = {name: {} for name in names}
+        tuning = [p.tuning() for p in protocols if p.tune]
+        if tuning:
+            for name, statuses in _run_jobs(tuning, *how).items():
+                results[name].update({f"tuning/{key}": status for key, status in statuses.items()})
+        evaluation = []
+        for protocol in protocols:
+            if protocol.tune:
+                protocol = _chosen_evaluation(protocol, out, results[protocol.name])
+            if protocol.agents:
+                evaluation.append(protocol)
+        for name, statuses in _run_jobs(evaluation, *how).items():
+            results[name].update(statuses)
+        return results
 
 
 def _chosen_evaluation(protocol: Protocol, out: Path, statuses: dict[str, str]) -> Protocol:

@@ -212,6 +212,25 @@ def test_the_workers_of_a_killed_sweep_end_with_it(write_protocol, tmp_path):
     assert not list(tmp_path.rglob("seed-*.csv"))  # no job had finished, none went on to
 
 
+def test_a_sweep_into_a_folder_that_another_sweep_holds_is_refused_in_one_line(
+    write_protocol, tmp_path, capsys
+):
+    import fcntl
+
+    path, folder = write_protocol(TWO_JOBS), tmp_path / "two-jobs"
+    folder.mkdir()
+    held = os.open(folder, os.O_RDONLY)
+    fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running sweep holds it
+    try:
+        status = ge_eval(["run", str(path), "--out", str(tmp_path), *ONE_PROCESS, "--no-progress"])
+    finally:
+        os.close(held)
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1, err
+    assert f"{folder}: another ge-eval run is writing there; let it finish" in err
+    assert list(folder.iterdir()) == []  # it wrote nothing, not even its protocol file
+
+
 def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():
     import subprocess
     import sys
