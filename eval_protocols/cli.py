@@ -230,7 +230,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     if args.checkpoint_minutes is not None and not args.checkpoint_minutes >= 0:
         raise UsageError(f"--checkpoint-minutes must be >= 0, got {args.checkpoint_minutes}")
     from eval_protocols import spec
-    from eval_protocols.runner import Interrupted, RunOptions, run_protocols
+    from eval_protocols.runner import Interrupted, RunOptions, run_protocols, sole_sweep
 
     # Ctrl-C (SIGINT) stops a sweep even where the shell started us with SIGINT ignored (a
     # background job), where Python would not turn it into KeyboardInterrupt.
@@ -248,21 +248,23 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         args.save_agents,
         args.tensorboard,
     )
-    if args.force:
-        for protocol in protocols:
-            _remove_results(args.out / protocol.name)
-    skipped = {p.name: len(_finished_runs(args.out / p.name)) for p in protocols}
+    command = shlex.join(["ge-eval", *(sys.argv[1:] if argv is None else argv)])
     try:
-        results = run_protocols(
-            protocols,
-            args.out,
-            args.jobs,
-            args.executor,
-            args.address,
-            not args.no_progress,
-            options,
-            command=shlex.join(["ge-eval", *(sys.argv[1:] if argv is None else argv)]),
-        )
+        with sole_sweep([args.out / p.name for p in protocols]):  # --force deletes under it
+            if args.force:
+                for protocol in protocols:
+                    _remove_results(args.out / protocol.name)
+            skipped = {p.name: len(_finished_runs(args.out / p.name)) for p in protocols}
+            results = run_protocols(
+                protocols,
+                args.out,
+                args.jobs,
+                args.executor,
+                args.address,
+                not args.no_progress,
+                options,
+                command=command,
+            )
     except Interrupted as interrupted:
         print(f"ge-eval: {interrupted}", file=sys.stderr)
         return 130

@@ -9,12 +9,12 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import socket
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterable, Sequence
 from multiprocessing import resource_tracker
 from multiprocessing.managers import SyncManager
@@ -42,20 +42,23 @@ def _one_thread() -> None:
     torch.set_flush_denormal(True)
 
 
-def _end_with(driver: int) -> None:
-    """End this process soon after ``driver``, its parent, has ended, however it ended.
+def _end_with_parent() -> None:
+    """End this process as soon as its parent, the sweep's process, has ended, however it ended.
 
-    A driver killed (``kill``, out of memory) cannot stop its workers: they would train on
+    A sweep killed (``kill``, out of memory) cannot stop its workers: they would train on
     unseen, and a rerun would train their jobs again beside them, on the same cores and files.
-    A watcher checks the parent once a second (each file a worker writes is atomic).
+    A thread waits on the parent's sentinel, which the system closes when the parent ends (each
+    file a worker writes is written atomically, so ending mid-job leaves no half file).
     """
+    parent = multiprocessing.parent_process()
+    if parent is None:  # not started by multiprocessing
+        return
 
     def watch() -> None:
-        while os.getppid() == driver:
-            time.sleep(1.0)
+        multiprocessing.connection.wait([parent.sentinel])
         os._exit(1)
 
-    threading.Thread(target=watch, name="end-with-driver", daemon=True).start()
+    threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
 
 
 def _worker_init() -> None:
@@ -66,8 +69,8 @@ def _worker_init() -> None:
     tqdm.set_lock(threading.RLock())
 
 
-def _pool_worker_init(driver: int) -> None:
-    _end_with(driver)  # Ray ends its own workers
+def _pool_worker_init() -> None:
+    _end_with_parent()  # Ray ends its own workers
     _worker_init()
 
 
@@ -167,14 +170,11 @@ def _run_pool(todo: Iterable[Job], collect: Callable, jobs: int, episodes: tqdm)
         try:
             with _ctrl_c_held():
                 manager = SyncManager(ctx=context)
-                manager.start(_end_with, (os.getpid(),))
+                manager.start(_end_with_parent)
                 stack.enter_context(manager)
                 pool = stack.enter_context(
                     concurrent.futures.ProcessPoolExecutor(
-                        jobs,
-                        mp_context=context,
-                        initializer=_pool_worker_init,
-                        initargs=(os.getpid(),),
+                        jobs, mp_context=context, initializer=_pool_worker_init
                     )
                 )
                 queue = manager.Queue()  # workers report finished episodes for the bar

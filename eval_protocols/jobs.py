@@ -139,7 +139,7 @@ def clean_stale_files(protocol: Protocol, out: Path) -> None:
     A checkpoint is kept only if it belongs to a batch that is still to train (``plan``).
     """
     folder = Path(out) / protocol.folder / "runs"
-    for path in folder.glob("*/.*.tmp"):
+    for path in [*folder.glob("*/.*.tmp"), *folder.glob(".*.tmp")]:  # runs' files, checkpoints
         path.unlink(missing_ok=True)
     wanted = {job.checkpoint_path for job in plan(protocol, out)}
     for path in folder.glob(".checkpoint-*.pt"):

@@ -89,7 +89,7 @@ BLOCK = re.compile(
 DIGEST_KEY = "Description"
 """The PNG text chunk holding a figure's digest."""
 SECTION = re.compile(r"^## (?P<title>.+)$", re.M)
-VERDICT = re.compile(r"^\*\*(?P<verdict>[^*]+?)\.?\*\*", re.M)
+VERDICT = re.compile(r"\n\n\*\*(?P<verdict>[^*]+?)\.?\*\*")
 """A verdict: the bold words that open a paragraph of a section (a trailing full stop dropped)."""
 
 
@@ -512,8 +512,8 @@ def verdicts_table(text: str) -> str:
     lines += [
         f"| [{title}]({anchor(title)}) | {verdict} |" for title, verdict in section_verdicts(text)
     ]
-    pending = sorted(n for n in builtin_names() if n.startswith("fig"))
-    pending = [n for n in pending if n not in reported_protocols(text)]
+    reported = reported_protocols(text)
+    pending = sorted(n for n in builtin_names() if n.startswith("fig") and n not in reported)
     if pending:
         names = ", ".join(f"`{n}`" for n in pending)
         lines += [

@@ -46,6 +46,7 @@ __all__ = [
     "run_protocol",
     "run_protocols",
     "schedule",
+    "sole_sweep",
     "write_protocol",
 ]
 
@@ -60,13 +61,17 @@ def write_protocol(protocol: Protocol, out: Path) -> Path:
     return path
 
 
+_HELD: set[Path] = set()
+"""The results folders that this process's sweeps hold (a sweep inside one holds them already)."""
+
+
 @contextlib.contextmanager
-def _sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
+def sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
     """Hold each results folder for this sweep alone; ``ValueError`` if another sweep holds one.
 
     Two sweeps into one folder would train the same runs twice and write the same files. The
     lock is the system's (``flock`` on the folder), dropped when the process ends, however it
-    ends.
+    ends; where the system has none (Windows, some NFS mounts) the sweep runs unguarded.
     """
     try:
         import fcntl
@@ -76,6 +81,9 @@ def _sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
     with contextlib.ExitStack() as held:
         for folder in folders:
             folder.mkdir(parents=True, exist_ok=True)
+            key = folder.resolve()
+            if key in _HELD:
+                continue
             descriptor = os.open(folder, os.O_RDONLY)
             held.callback(os.close, descriptor)
             try:
@@ -87,6 +95,8 @@ def _sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
                 ) from None
             except OSError:  # a file system without such locks (some NFS): run unguarded
                 continue
+            _HELD.add(key)
+            held.callback(_HELD.discard, key)
         yield
 
 
@@ -138,7 +148,7 @@ def run_protocols(
             "Ray task's checkpoints would stay on its node"
         )
     out = Path(out)
-    with _sole_sweep([out / name for name in names]):
+    with sole_sweep([out / name for name in names]):
         for protocol in protocols:
             for folder in (out / protocol.name, out / protocol.name / "tuning"):
                 check_one_schedule(folder, version=SCHEDULE_VERSION)

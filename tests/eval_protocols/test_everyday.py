@@ -218,17 +218,21 @@ def test_a_sweep_into_a_folder_that_another_sweep_holds_is_refused_in_one_line(
     import fcntl
 
     path, folder = write_protocol(TWO_JOBS), tmp_path / "two-jobs"
-    folder.mkdir()
+    written = folder / "runs" / "ge" / "seed-0.csv"  # a run the other sweep has finished
+    written.parent.mkdir(parents=True)
+    written.write_text("the other sweep's\n")
     held = os.open(folder, os.O_RDONLY)
     fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running sweep holds it
     try:
-        status = ge_eval(["run", str(path), "--out", str(tmp_path), *ONE_PROCESS, "--no-progress"])
+        for force in ([], ["--force"]):  # --force would delete the other sweep's results
+            out = ["--out", str(tmp_path), *ONE_PROCESS, "--no-progress", *force]
+            assert ge_eval(["run", str(path), *out]) == 2
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1, err
+            assert f"{folder}: another ge-eval run is writing there; let it finish" in err
     finally:
         os.close(held)
-    err = capsys.readouterr().err
-    assert status == 2 and err.count("\n") == 1, err
-    assert f"{folder}: another ge-eval run is writing there; let it finish" in err
-    assert list(folder.iterdir()) == []  # it wrote nothing, not even its protocol file
+    assert [p for p in folder.rglob("*") if p.is_file()] == [written]  # nothing written, or lost
 
 
 def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():

@@ -100,6 +100,24 @@ def test_a_deleted_run_is_recreated_alone_and_identical(tiny, tmp_path):
     assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes  # no other run's file rewritten
 
 
+def test_a_sweep_removes_the_temp_files_and_checkpoints_a_killed_one_left(tiny, tmp_path):
+    from eval_protocols.jobs import clean_stale_files
+
+    protocol = spec.load(str(tiny))
+    runs = tmp_path / protocol.name / "runs"
+    wanted = plan(protocol, tmp_path)[0].checkpoint_path  # a batch still to train resumes there
+    left = [
+        runs / "dqn" / ".seed-0.csv.k3x9.tmp",  # a run's file, half written
+        runs / f".{wanted.name}.u7q2.tmp",  # a checkpoint, half written
+        runs / ".checkpoint-0123456789abcdef.pt",  # a checkpoint of no batch still to train
+    ]
+    for path in [*left, wanted]:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"")
+    clean_stale_files(protocol, tmp_path)
+    assert [p for p in runs.rglob("*") if p.is_file()] == [wanted]
+
+
 def test_a_finished_sweep_rerun_does_no_training(tiny, tmp_path, monkeypatch):
     run(tiny, tmp_path)
     protocol = spec.load(str(tiny))
