@@ -88,7 +88,7 @@ BLOCK = re.compile(
 )
 DIGEST_KEY = "Description"
 """The PNG text chunk holding a figure's digest."""
-SECTION = re.compile(r"^## (?P<title>.+)$", re.M)
+HEADING = re.compile(r"^(?P<level>#{1,6}) (?P<title>.+)$", re.M)
 VERDICT = re.compile(r"\n\n\*\*(?P<verdict>[^*]+?)\.?\*\*")
 """A verdict: the bold words that open a paragraph of a section (a trailing full stop dropped)."""
 
@@ -489,28 +489,39 @@ def reported_protocols(text: str) -> set[str]:
     }
 
 
-def section_verdicts(text: str) -> list[tuple[str, str]]:
-    """Each ``## `` section's title and verdict, in order; sections without one are left out."""
-    heads = list(SECTION.finditer(text))
+def anchors(text: str) -> dict[int, str]:
+    """Each heading's link target as GitHub makes it, by the heading's offset in ``text``.
+
+    Lower case, punctuation dropped, spaces as ``-``; a repeated one gets ``-1``, ``-2``, ...
+    """
+    seen: dict[str, int] = {}
+    found = {}
+    for heading in HEADING.finditer(text):
+        slug = re.sub(r"[^\w\- ]", "", heading["title"].strip().lower()).replace(" ", "-")
+        repeats = seen.get(slug, 0)
+        found[heading.start()] = f"#{slug}-{repeats}" if repeats else f"#{slug}"
+        seen[slug] = repeats + 1
+    return found
+
+
+def section_verdicts(text: str) -> list[tuple[str, str, str]]:
+    """Each ``## `` section's (title, link target, verdict), in order, where it has a verdict."""
+    targets = anchors(text)
+    heads = [h for h in HEADING.finditer(text) if h["level"] == "##"]
     ends = [h.start() for h in heads[1:]] + [len(text)]
     found = []
     for head, end in zip(heads, ends, strict=True):
         verdict = VERDICT.search(text, head.end(), end)
         if verdict:
-            found.append((head["title"].strip(), verdict["verdict"]))
+            found.append((head["title"].strip(), targets[head.start()], verdict["verdict"]))
     return found
-
-
-def anchor(title: str) -> str:
-    """The link target GitHub gives a heading: lower case, punctuation dropped, spaces as ``-``."""
-    return "#" + re.sub(r"[^\w\- ]", "", title.lower()).replace(" ", "-")
 
 
 def verdicts_table(text: str) -> str:
     """The ``verdicts`` block: each section's verdict, and the figures not reported yet."""
     lines = ["| section | verdict |", "|---|---|"]
     lines += [
-        f"| [{title}]({anchor(title)}) | {verdict} |" for title, verdict in section_verdicts(text)
+        f"| [{title}]({target}) | {verdict} |" for title, target, verdict in section_verdicts(text)
     ]
     reported = reported_protocols(text)
     pending = sorted(n for n in builtin_names() if n.startswith("fig") and n not in reported)

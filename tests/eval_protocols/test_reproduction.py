@@ -124,6 +124,10 @@ Text with **bold words** inside a paragraph.
 ## Figure 5: GE's sensitivity to rho and sigma (Sparse CartPole)
 
 **Reproduced, with a condition.** Text.
+
+## Chain MDP, N = 10 (Figure 2a)
+
+**Reproduced.** A second section of one title.
 """
 
 
@@ -132,13 +136,14 @@ def test_a_verdicts_block_links_each_sections_verdict_and_names_the_figures_not_
     path.write_text(VERDICTS)
     reproduction.write(path)
     block = reproduction.blocks(path.read_text())[0].body.splitlines()
-    assert block[:4] == [
+    assert block[:5] == [
         "| section | verdict |",
         "|---|---|",
         "| [Chain MDP, N = 10 (Figure 2a)](#chain-mdp-n--10-figure-2a) | Partly reproduced |",
         "| [Figure 5: GE's sensitivity to rho and sigma (Sparse CartPole)]"
         "(#figure-5-ges-sensitivity-to-rho-and-sigma-sparse-cartpole) | Reproduced, with a "
         "condition |",
+        "| [Chain MDP, N = 10 (Figure 2a)](#chain-mdp-n--10-figure-2a-1) | Reproduced |",
     ]
     pending = block[-1].removeprefix(
         "Protocols of the paper's figures that this report does not cover yet: "
