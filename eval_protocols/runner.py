@@ -53,12 +53,18 @@ __all__ = [
 
 def write_protocol(protocol: Protocol, out: Path) -> Path:
     """Write the resolved protocol once; refuse a folder that holds a different one."""
+    path, text = _protocol_file(protocol, out)
+    write_text_atomic(path, text)
+    return path
+
+
+def _protocol_file(protocol: Protocol, out: Path) -> tuple[Path, str]:
+    """Where the resolved protocol goes and its text; ``ValueError`` if another one is there."""
     path = out / protocol.name / "protocol.yaml"
     text = yaml.safe_dump(protocol.source, sort_keys=False)
     if path.exists() and path.read_text() != text:
         raise ValueError(f"{path} holds a different protocol (another scale?); use another --out")
-    write_text_atomic(path, text)
-    return path
+    return path, text
 
 
 _HELD: set[Path] = set()
@@ -80,6 +86,8 @@ def sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
         return
     with contextlib.ExitStack() as held:
         for folder in folders:
+            created = [p for p in (folder, *folder.parents) if not p.exists()]
+            held.callback(_remove_if_empty, created)  # a sweep refused leaves no empty folder
             folder.mkdir(parents=True, exist_ok=True)
             key = folder.resolve()
             if key in _HELD:
@@ -98,6 +106,13 @@ def sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
             _HELD.add(key)
             held.callback(_HELD.discard, key)
         yield
+
+
+def _remove_if_empty(folders: Sequence[Path]) -> None:
+    """Remove each of ``folders`` (deepest first) that holds nothing."""
+    for folder in folders:
+        with contextlib.suppress(OSError):  # not empty: the sweep wrote there
+            folder.rmdir()
 
 
 def run_protocol(
@@ -149,9 +164,10 @@ def run_protocols(
         )
     out = Path(out)
     with sole_sweep([out / name for name in names]):
-        for protocol in protocols:
+        for protocol in protocols:  # every refusal before any file is written
             for folder in (out / protocol.name, out / protocol.name / "tuning"):
                 check_one_schedule(folder, version=SCHEDULE_VERSION)
+            _protocol_file(protocol, out)
         for protocol in protocols:
             write_protocol(protocol, out)
         if command is not None:  # what ran here, one line per invocation

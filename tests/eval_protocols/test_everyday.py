@@ -235,6 +235,16 @@ def test_a_sweep_into_a_folder_that_another_sweep_holds_is_refused_in_one_line(
     assert [p for p in folder.rglob("*") if p.is_file()] == [written]  # nothing written, or lost
 
 
+def test_a_refused_sweep_leaves_no_empty_folder_behind(write_protocol, tmp_path, capsys):
+    path, out = write_protocol(TWO_JOBS), tmp_path / "new" / "out"
+    other = write_protocol(TWO_JOBS.replace("name: two-jobs", "name: other"), "other.yaml")
+    (out / "other").mkdir(parents=True)
+    (out / "other" / "protocol.yaml").write_text("name: other\n")  # another version of it
+    assert ge_eval(["run", str(path), str(other), "--out", str(out), *ONE_PROCESS]) == 2
+    assert "holds a different protocol" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["other"]  # two-jobs' folder is gone again
+
+
 def test_ge_eval_help_and_argument_errors_import_neither_torch_nor_matplotlib():
     import subprocess
     import sys
