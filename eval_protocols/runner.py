@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -86,7 +87,9 @@ def sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
         return
     with contextlib.ExitStack() as held:
         for folder in folders:
-            created = [p for p in (folder, *folder.parents) if not p.exists()]
+            created = list(
+                itertools.takewhile(lambda p: not p.exists(), (folder, *folder.parents))
+            )
             held.callback(_remove_if_empty, created)  # a sweep refused leaves no empty folder
             folder.mkdir(parents=True, exist_ok=True)
             key = folder.resolve()
@@ -164,12 +167,13 @@ def run_protocols(
         )
     out = Path(out)
     with sole_sweep([out / name for name in names]):
+        files = []
         for protocol in protocols:  # every refusal before any file is written
             for folder in (out / protocol.name, out / protocol.name / "tuning"):
                 check_one_schedule(folder, version=SCHEDULE_VERSION)
-            _protocol_file(protocol, out)
-        for protocol in protocols:
-            write_protocol(protocol, out)
+            files.append(_protocol_file(protocol, out))
+        for path, text in files:
+            write_text_atomic(path, text)
         if command is not None:  # what ran here, one line per invocation
             for protocol in protocols:
                 with open(out / protocol.name / "commands.txt", "a") as f:
