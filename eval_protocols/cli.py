@@ -60,6 +60,13 @@ def build_parser() -> Parser:
     )
     run.add_argument("--scale", default=None, help="a named scale of each protocol, e.g. quick")
     run.add_argument(
+        "--agents",
+        default=None,
+        metavar="LABEL[,LABEL...]",
+        help="train only these agents of each protocol (a sweep in parts; the folder ends as "
+        "one whole sweep's would)",
+    )
+    run.add_argument(
         "--out", type=Path, default=Path("results"), help="results folder (default results)"
     )
     run.add_argument(
@@ -194,20 +201,42 @@ def _check_out_folder(out: Path, protocols) -> None:
             raise UsageError(f"--out: {path} is a file, not a folder")
 
 
-def _finished_runs(folder: Path) -> list[Path]:
-    """The result CSVs of a protocol's folder (its tuning runs included)."""
+def _finished_runs(folder: Path, agents: Sequence[str] | None) -> list[Path]:
+    """The result CSVs of a protocol's folder (its tuning runs included), of ``agents`` only."""
     return [
-        p for p in folder.glob("**/runs/*/seed-*.csv") if p.stem.removeprefix("seed-").isdigit()
+        p
+        for p in folder.glob("**/runs/*/seed-*.csv")
+        if p.stem.removeprefix("seed-").isdigit()
+        and (agents is None or p.parent.name.split("__")[0] in agents)
     ]
 
 
-def _remove_results(folder: Path) -> None:
-    """Remove a protocol's earlier results (``--force``): its runs, tuning runs and files."""
+def _remove_results(folder: Path, agents: Sequence[str] | None) -> None:
+    """Remove a protocol's earlier results (``--force``): its runs, tuning runs and files.
+
+    With ``agents`` (labels), only those agents' runs and tuning runs (every grid point).
+    """
     import shutil
 
-    for name in ("runs", "tuning"):
-        shutil.rmtree(folder / name, ignore_errors=True)
-    (folder / "protocol.yaml").unlink(missing_ok=True)
+    if agents is None:
+        for name in ("runs", "tuning"):
+            shutil.rmtree(folder / name, ignore_errors=True)
+        (folder / "protocol.yaml").unlink(missing_ok=True)
+        return
+    for runs in (folder / "runs", folder / "tuning" / "runs"):
+        for label in agents:
+            for path in (runs / label, *runs.glob(f"{label}__*")):
+                shutil.rmtree(path, ignore_errors=True)
+
+
+def _agents(given: str | None) -> list[str] | None:
+    """``--agents`` as a list of labels (None: every agent)."""
+    if given is None:
+        return None
+    labels = [label.strip() for label in given.split(",")]
+    if not all(labels):
+        raise UsageError(f"--agents must be labels separated by commas, got {given!r}")
+    return labels
 
 
 def _checkpoint_minutes(given: float | None, executor: str) -> float:
@@ -230,12 +259,21 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     if args.checkpoint_minutes is not None and not args.checkpoint_minutes >= 0:
         raise UsageError(f"--checkpoint-minutes must be >= 0, got {args.checkpoint_minutes}")
     from eval_protocols import spec
-    from eval_protocols.runner import Interrupted, RunOptions, run_protocols, sole_sweep
+    from eval_protocols.runner import (
+        Interrupted,
+        RunOptions,
+        check_agents,
+        run_protocols,
+        sole_sweep,
+    )
 
     # Ctrl-C (SIGINT) stops a sweep even where the shell started us with SIGINT ignored (a
     # background job), where Python would not turn it into KeyboardInterrupt.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     protocols = [spec.load(name, args.scale) for name in args.protocols]
+    agents = _agents(args.agents)
+    for protocol in protocols:
+        check_agents(protocol, agents)
     _check_out_folder(args.out, protocols)
     if args.tensorboard is not None:
         from ge_agents.run_log import check_tensorboard
@@ -253,8 +291,8 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         with sole_sweep([args.out / p.name for p in protocols]):  # --force deletes under it
             if args.force:
                 for protocol in protocols:
-                    _remove_results(args.out / protocol.name)
-            skipped = {p.name: len(_finished_runs(args.out / p.name)) for p in protocols}
+                    _remove_results(args.out / protocol.name, agents)
+            skipped = {p.name: len(_finished_runs(args.out / p.name, agents)) for p in protocols}
             results = run_protocols(
                 protocols,
                 args.out,
@@ -264,6 +302,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
                 not args.no_progress,
                 options,
                 command=command,
+                agents=agents,
             )
     except Interrupted as interrupted:
         print(f"ge-eval: {interrupted}", file=sys.stderr)

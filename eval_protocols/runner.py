@@ -40,6 +40,7 @@ __all__ = [
     "Interrupted",
     "Job",
     "RunOptions",
+    "check_agents",
     "execute",
     "expected_cost",
     "plan",
@@ -141,16 +142,21 @@ def run_protocols(
     progress: bool = True,
     options: RunOptions = RunOptions(),
     command: str | None = None,
+    agents: Sequence[str] | None = None,
 ) -> dict[str, dict[str, str]]:
     """Run every unfinished job of several protocols on one pool, longest expected job first.
 
     Each protocol writes its files exactly as it would alone. Nothing runs if two protocols share
     a name, an ``out`` folder holds a different version of one or runs of another seed schedule,
-    or another sweep is writing into one of their folders (``ValueError``). Protocols
+    another sweep is writing into one of their folders, or ``agents`` names a label that a
+    protocol lacks (``ValueError``). Protocols
     with a ``tune`` section first run their tuning sweeps (all on one pool), then each tuned
     agent is evaluated at its chosen point (``eval_protocols.tuning``).
 
-    ``command`` (the command line) is appended to each protocol's ``commands.txt``.
+    ``command`` (the command line) is appended to each protocol's ``commands.txt``. ``agents``
+    (labels; None: all) trains only those agents' runs: a sweep in parts (across machines, or
+    sessions shorter than the whole) whose folder ends as one sweep's would. Each tuned agent's
+    point is still chosen from every tuning run in the folder.
 
     Returns:
         {protocol name: {"<label>/seed-<s>": status}} (tuning runs as ``tuning/<label>/...``),
@@ -165,6 +171,8 @@ def run_protocols(
             "checkpoints (--checkpoint-every, --checkpoint-minutes) need the local executor: a "
             "Ray task's checkpoints would stay on its node"
         )
+    for protocol in protocols:
+        check_agents(protocol, agents)
     out = Path(out)
     with sole_sweep([out / name for name in names]):
         files = []
@@ -184,14 +192,16 @@ def run_protocols(
                 clean_stale_files(protocol.tuning(), out)
         how = (out, jobs, executor, address, progress, options)
         results: dict[str, dict[str, str]] = {name: {} for name in names}
-        tuning = [p.tuning() for p in protocols if p.tune]
+        tuning = [_part(p.tuning(), agents) for p in protocols if p.tune]
+        tuning = [t for t in tuning if t.agents]
         if tuning:
             for name, statuses in _run_jobs(tuning, *how).items():
                 results[name].update({f"tuning/{key}": status for key, status in statuses.items()})
         evaluation = []
         for protocol in protocols:
             if protocol.tune:
-                protocol = _chosen_evaluation(protocol, out, results[protocol.name])
+                protocol = _chosen_evaluation(protocol, out, results[protocol.name], agents)
+            protocol = _part(protocol, agents)
             if protocol.agents:
                 evaluation.append(protocol)
         for name, statuses in _run_jobs(evaluation, *how).items():
@@ -199,11 +209,32 @@ def run_protocols(
         return results
 
 
-def _chosen_evaluation(protocol: Protocol, out: Path, statuses: dict[str, str]) -> Protocol:
-    """The protocol at its tuned agents' chosen points, less those whose tuning all failed."""
+def _part(protocol: Protocol, agents: Sequence[str] | None) -> Protocol:
+    """The part of ``protocol`` that trains ``agents`` (None: all of it)."""
+    return protocol if agents is None else protocol.only(agents)
+
+
+def check_agents(protocol: Protocol, agents: Sequence[str] | None) -> None:
+    """``ValueError`` naming the first of ``agents`` that is not an agent of ``protocol``."""
+    unknown = [label for label in agents or () if label not in protocol.agents]
+    if unknown:
+        raise ValueError(
+            f"--agents: {unknown[0]!r} is not an agent of {protocol.name} "
+            f"(its agents: {', '.join(protocol.agents)})"
+        )
+
+
+def _chosen_evaluation(
+    protocol: Protocol, out: Path, statuses: dict[str, str], agents: Sequence[str] | None
+) -> Protocol:
+    """The protocol at its tuned agents' chosen points, less those whose tuning all failed.
+
+    Only the failures among ``agents`` (None: all) are reported in ``statuses``.
+    """
     chosen = select(protocol, out)
     evaluation = protocol.evaluation(chosen)
-    for label in set(protocol.tune.grid) - set(chosen):
+    failed = set(protocol.tune.grid) - set(chosen)
+    for label in failed if agents is None else failed & set(agents):
         statuses[f"{label}/*"] = "not run: none of its tuning runs finished"
     agents = {
         k: v for k, v in evaluation.agents.items() if k not in protocol.tune.grid or k in chosen

@@ -12,6 +12,7 @@ import dataclasses
 import importlib
 import itertools
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,6 +151,21 @@ class Protocol:
         for label, point in chosen.items():
             agents[label] = AgentSpec(agents[label].algorithm, {**agents[label].config, **point})
         return dataclasses.replace(self, agents=agents, tune=None)
+
+    def only(self, labels: Iterable[str]) -> Protocol:
+        """The protocol's part that trains agents ``labels`` (those it has); its file unchanged.
+
+        A part's runs are the whole protocol's, bit for bit (a run's seeds depend on its task
+        and seed index alone), so parts swept apart fill one results folder as one sweep would.
+        """
+        keep = set(labels)
+        agents = {k: v for k, v in self.agents.items() if k in keep}
+        grid = {k: v for k, v in self.grid.items() if k in keep}
+        tune = self.tune
+        if tune is not None:
+            tuned = {k: v for k, v in tune.grid.items() if k in keep}
+            tune = dataclasses.replace(tune, grid=tuned) if tuned else None
+        return dataclasses.replace(self, agents=agents, grid=grid, tune=tune)
 
     def runs(self) -> list[Run]:
         """Every (agent, grid point), in file order; a grid agent has one run per point."""
