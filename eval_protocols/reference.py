@@ -252,6 +252,13 @@ def shipped_names() -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.is_dir() and any(p.iterdir()))
 
 
+def shipped_labels(name: str) -> list[str]:
+    """The agent labels whose reference files ship for built-in protocol ``name`` (sorted)."""
+    if name not in shipped_names():
+        return []
+    return sorted(p.name.removesuffix(SUFFIX) for p in _reference_folder(name).glob(f"*{SUFFIX}"))
+
+
 def _reference_folder(name_or_path: str) -> Path:
     if name_or_path in shipped_names():
         return Path(str(resources.files("eval_protocols") / "reference" / name_or_path))

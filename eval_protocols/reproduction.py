@@ -38,7 +38,8 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   the shipped record of ``eval_protocols.bandit``'s study.
 - ``verdicts``: each ``## `` section's verdict (the bold words opening one of its paragraphs),
   linked to its section, and the paper's figures (the built-in ``fig*`` protocols) whose
-  protocols no block of the report reads yet.
+  protocols no block of the report reads yet, each with the agents whose reference files
+  already ship (a protocol run in parts, ``ge-eval run --agents``).
 - ``figure PROTOCOL PATH``: the protocol's curves (with visits, its visit frequencies over the
   runs that were not lucky starts; with trajectories, the share of runs visiting each cell of
   the observation grid; with a grid, its first grid agent's sensitivity)
@@ -79,6 +80,7 @@ from eval_protocols.reference import (
     Reference,
     experiment,
     load_reference,
+    shipped_labels,
 )
 from eval_protocols.results import state_columns
 
@@ -526,12 +528,25 @@ def verdicts_table(text: str) -> str:
     reported = reported_protocols(text)
     pending = sorted(n for n in builtin_names() if n.startswith("fig") and n not in reported)
     if pending:
-        names = ", ".join(f"`{n}`" for n in pending)
+        names = ", ".join(_pending(n) for n in pending)
         lines += [
             "",
             f"Protocols of the paper's figures that this report does not cover yet: {names}.",
         ]
     return "\n".join(lines) + "\n"
+
+
+def _pending(name: str) -> str:
+    """A protocol not reported yet, with the agents whose reference files already ship."""
+    shipped = shipped_labels(name)
+    if not shipped:
+        return f"`{name}`"
+    labels = list(spec.load(name).agents)
+    done = [f"`{label}`" for label in labels if label in shipped]
+    left = [f"`{label}`" for label in labels if label not in shipped]
+    if not left:
+        return f"`{name}` (every agent's reference files ship)"
+    return f"`{name}` (the reference files of {', '.join(done)} ship; {', '.join(left)} to run)"
 
 
 def bandit_table(record: dict) -> str:

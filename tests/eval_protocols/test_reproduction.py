@@ -154,6 +154,24 @@ def test_a_verdicts_block_links_each_sections_verdict_and_names_the_figures_not_
     assert reproduction.check(path) == ["REPORT.md line 3: 'verdicts' differs from its files"]
 
 
+def test_the_verdicts_block_names_the_agents_of_a_pending_protocol_that_already_ship(
+    tmp_path, monkeypatch
+):
+    shipped = {"fig3a-sparse-cartpole": ["dqn", "ge"], "fig4a-invertedpendulum": ["ddpg"]}
+    shipped["fig4c-sparse-invertedpendulum"] = ["ddpg", "ddpg-ge", "ddpg-noisynet"]
+    monkeypatch.setattr(reproduction, "shipped_labels", lambda name: shipped.get(name, []))
+    pending = reproduction.verdicts_table(VERDICTS).splitlines()[-1]
+    assert (
+        "`fig3a-sparse-cartpole` (the reference files of `ge`, `dqn` ship; `ge-paper`, "
+        "`noisynet`, `bdqn` to run), `fig3a-tuned-sparse-cartpole`, " in pending
+    )
+    assert (
+        "`fig4a-invertedpendulum` (the reference files of `ddpg` ship; `ddpg-ge`, "
+        "`ddpg-noisynet` to run)" in pending
+    )
+    assert "`fig4c-sparse-invertedpendulum` (every agent's reference files ship)" in pending
+
+
 def made_up_reference(frame: pd.DataFrame, lucky: set, visits=None) -> Reference:
     summaries = {
         (a, int(s)): {"initial_greedy_reaches": (a, s) in lucky}
