@@ -156,8 +156,8 @@ def test_every_shipped_reference_is_of_its_built_in_protocol(name):
     reference = load_reference(name)
     protocol = spec.load(name)
     assert reference.experiment == experiment(protocol)  # task, budget, window, seeds, schedule
-    labels = sorted({run.label for run in protocol.runs()})  # a grid's points are labels too
-    assert reference.labels == labels
+    labels = {run.label for run in protocol.runs()}  # a grid's points are labels too
+    assert reference.labels and set(reference.labels) <= labels  # a part ships its own agents
     runs = reference.frame[reference.frame["phase"] == "train"].groupby(["agent", "seed"])
-    assert runs.ngroups == len(labels) * len(protocol.seeds)
+    assert runs.ngroups == len(reference.labels) * len(protocol.seeds)
     assert (runs.size() == protocol.budget.episodes).all()

@@ -43,6 +43,12 @@ def test_make_reproduce_reruns_every_protocol_the_report_reports():
     assert reported == set(listed.replace("\\\n", " ").split())
 
 
+def test_the_repository_report_reads_only_protocols_whose_every_agent_ships():
+    for name in reproduction.reported_protocols((ROOT / "REPRODUCTION.md").read_text()):
+        labels = sorted({run.label for run in spec.load(name).runs()})
+        assert load_reference(name).labels == labels, name
+
+
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
     """A small report of the shipped fig2a references, its blocks written."""
