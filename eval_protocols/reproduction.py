@@ -91,6 +91,8 @@ BLOCK = re.compile(
 DIGEST_KEY = "Description"
 """The PNG text chunk holding a figure's digest."""
 HEADING = re.compile(r"^(?P<level>#{1,6}) (?P<title>.+)$", re.M)
+FENCE = re.compile(r"^(?P<fence>```|~~~).*?^(?P=fence)[^\n]*$", re.M | re.S)
+"""A fenced code block, whose lines are code, not headings (a shell comment starts with #)."""
 VERDICT = re.compile(r"\n\n\*\*(?P<verdict>[^*]+?)\.?\*\*")
 """A verdict: the bold words that open a paragraph of a section (a trailing full stop dropped)."""
 
@@ -491,6 +493,11 @@ def reported_protocols(text: str) -> set[str]:
     }
 
 
+def _without_code(text: str) -> str:
+    """``text`` with its fenced code blocks blanked (newlines kept, so offsets stay)."""
+    return FENCE.sub(lambda block: re.sub(r"[^\n]", " ", block[0]), text)
+
+
 def anchors(text: str) -> dict[int, str]:
     """Each heading's link target as GitHub makes it, by the heading's offset in ``text``.
 
@@ -498,7 +505,7 @@ def anchors(text: str) -> dict[int, str]:
     """
     seen: dict[str, int] = {}
     found = {}
-    for heading in HEADING.finditer(text):
+    for heading in HEADING.finditer(_without_code(text)):
         slug = re.sub(r"[^\w\- ]", "", heading["title"].strip().lower()).replace(" ", "-")
         repeats = seen.get(slug, 0)
         found[heading.start()] = f"#{slug}-{repeats}" if repeats else f"#{slug}"
@@ -508,7 +515,7 @@ def anchors(text: str) -> dict[int, str]:
 
 def section_verdicts(text: str) -> list[tuple[str, str, str]]:
     """Each ``## `` section's (title, link target, verdict), in order, where it has a verdict."""
-    targets = anchors(text)
+    targets, text = anchors(text), _without_code(text)
     heads = [h for h in HEADING.finditer(text) if h["level"] == "##"]
     ends = [h.start() for h in heads[1:]] + [len(text)]
     found = []
@@ -538,15 +545,16 @@ def verdicts_table(text: str) -> str:
 
 def _pending(name: str) -> str:
     """A protocol not reported yet, with the agents whose reference files already ship."""
-    shipped = shipped_labels(name)
-    if not shipped:
+    shipped = set(shipped_labels(name))
+    protocol = spec.load(name)
+    runs = protocol.runs()  # a grid agent ships a file per grid point
+    done = {a: all(r.label in shipped for r in runs if r.agent == a) for a in protocol.agents}
+    if not any(done.values()):
         return f"`{name}`"
-    labels = list(spec.load(name).agents)
-    done = [f"`{label}`" for label in labels if label in shipped]
-    left = [f"`{label}`" for label in labels if label not in shipped]
-    if not left:
+    if all(done.values()):
         return f"`{name}` (every agent's reference files ship)"
-    return f"`{name}` (the reference files of {', '.join(done)} ship; {', '.join(left)} to run)"
+    ship, left = ([f"`{a}`" for a, d in done.items() if d is wanted] for wanted in (True, False))
+    return f"`{name}` (the reference files of {', '.join(ship)} ship; {', '.join(left)} to run)"
 
 
 def bandit_table(record: dict) -> str:

@@ -160,11 +160,25 @@ def test_a_verdicts_block_links_each_sections_verdict_and_names_the_figures_not_
     assert reproduction.check(path) == ["REPORT.md line 3: 'verdicts' differs from its files"]
 
 
+def test_lines_of_a_fenced_code_block_are_not_headings():
+    fenced = VERDICTS.replace(
+        "Text with **bold words**",
+        "```sh\n## a shell comment, not a heading\n\n**Not a verdict.**\n```\n\nText with **bold words**",
+    )
+    assert reproduction.verdicts_table(fenced) == reproduction.verdicts_table(VERDICTS)
+    assert list(reproduction.anchors(fenced).values()) == list(
+        reproduction.anchors(VERDICTS).values()
+    )
+
+
 def test_the_verdicts_block_names_the_agents_of_a_pending_protocol_that_already_ship(
     tmp_path, monkeypatch
 ):
     shipped = {"fig3a-sparse-cartpole": ["dqn", "ge"], "fig4a-invertedpendulum": ["ddpg"]}
     shipped["fig4c-sparse-invertedpendulum"] = ["ddpg", "ddpg-ge", "ddpg-noisynet"]
+    grid = [run.label for run in spec.load("fig5-ge-hparams-sparse-cartpole").runs()]
+    shipped["fig5-ge-hparams-sparse-cartpole"] = grid  # a grid agent: a file per point
+    shipped["fig2d-visits-n128"] = ["dqn"]
     monkeypatch.setattr(reproduction, "shipped_labels", lambda name: shipped.get(name, []))
     pending = reproduction.verdicts_table(VERDICTS).splitlines()[-1]
     assert (
@@ -176,6 +190,8 @@ def test_the_verdicts_block_names_the_agents_of_a_pending_protocol_that_already_
         "`ddpg-noisynet` to run)" in pending
     )
     assert "`fig4c-sparse-invertedpendulum` (every agent's reference files ship)" in pending
+    assert "`fig5-ge-hparams-sparse-cartpole` (every agent's reference files ship)" in pending
+    assert "`fig2d-visits-n128` (the reference files of `dqn` ship; `ge-paper` to run)" in pending
 
 
 def made_up_reference(frame: pd.DataFrame, lucky: set, visits=None) -> Reference:
