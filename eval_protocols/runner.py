@@ -79,7 +79,9 @@ def sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
 
     Two sweeps into one folder would train the same runs twice and write the same files. The
     lock is the system's (``flock`` on the folder), dropped when the process ends, however it
-    ends; where the system has none (Windows, some NFS mounts) the sweep runs unguarded.
+    ends; where the system has none (Windows, some NFS mounts) the sweep runs unguarded. The
+    folders are locked in one order, whatever order they come in, so two sweeps of the same
+    protocols cannot each take one folder and both be refused the other's.
     """
     try:
         import fcntl
@@ -87,7 +89,7 @@ def sole_sweep(folders: Sequence[Path]) -> Iterator[None]:
         yield
         return
     with contextlib.ExitStack() as held:
-        for folder in folders:
+        for folder in sorted(folders, key=lambda f: str(f.resolve())):
             created = list(
                 itertools.takewhile(lambda p: not p.exists(), (folder, *folder.parents))
             )

@@ -6,6 +6,7 @@ import stat
 import pytest
 
 from eval_protocols.cli import main as ge_eval
+from eval_protocols.runner import sole_sweep
 from ge_agents.cli import main as ge_train
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS, agent_entry, chain, tiny_protocol
 
@@ -233,6 +234,17 @@ def test_a_sweep_into_a_folder_that_another_sweep_holds_is_refused_in_one_line(
     finally:
         os.close(held)
     assert [p for p in folder.rglob("*") if p.is_file()] == [written]  # nothing written, or lost
+
+
+def test_a_sweep_locks_its_folders_in_one_order_whatever_order_they_come_in(tmp_path, monkeypatch):
+    opened, real_open = [], os.open
+    monkeypatch.setattr(
+        os, "open", lambda path, *args: opened.append(path) or real_open(path, *args)
+    )
+    for order in (["b", "a", "c"], ["c", "b", "a"]):
+        opened.clear()
+        with sole_sweep([tmp_path / name for name in order]):
+            assert [path.name for path in opened] == ["a", "b", "c"]
 
 
 def test_a_refused_sweep_leaves_no_empty_folder_behind(write_protocol, tmp_path, capsys):
