@@ -63,8 +63,8 @@ def build_parser() -> Parser:
         "--agents",
         default=None,
         metavar="LABEL[,LABEL...]",
-        help="train only these agents of each protocol (a sweep in parts; the folder ends as "
-        "one whole sweep's would)",
+        help="train only these agents of each protocol (a sweep in parts: each writes the "
+        "files the whole sweep would)",
     )
     run.add_argument(
         "--out", type=Path, default=Path("results"), help="results folder (default results)"
@@ -201,32 +201,18 @@ def _check_out_folder(out: Path, protocols) -> None:
             raise UsageError(f"--out: {path} is a file, not a folder")
 
 
-def _finished_runs(folder: Path, agents: Sequence[str] | None) -> list[Path]:
-    """The result CSVs of a protocol's folder (its tuning runs included), of ``agents`` only."""
-    return [
-        p
-        for p in folder.glob("**/runs/*/seed-*.csv")
-        if p.stem.removeprefix("seed-").isdigit()
-        and (agents is None or p.parent.name.split("__")[0] in agents)
-    ]
-
-
-def _remove_results(folder: Path, agents: Sequence[str] | None) -> None:
-    """Remove a protocol's earlier results (``--force``): its runs, tuning runs and files.
-
-    With ``agents`` (labels), only those agents' runs and tuning runs (every grid point).
-    """
+def _remove_results(protocol, out: Path, agents: Sequence[str] | None) -> None:
+    """``--force``: remove a protocol's earlier results; with ``agents``, only their runs."""
     import shutil
 
-    if agents is None:
-        for name in ("runs", "tuning"):
-            shutil.rmtree(folder / name, ignore_errors=True)
-        (folder / "protocol.yaml").unlink(missing_ok=True)
+    from eval_protocols.jobs import remove_runs
+
+    if agents is not None:
+        remove_runs(protocol.only(agents), out)
         return
-    for runs in (folder / "runs", folder / "tuning" / "runs"):
-        for label in agents:
-            for path in (runs / label, *runs.glob(f"{label}__*")):
-                shutil.rmtree(path, ignore_errors=True)
+    for name in ("runs", "tuning"):
+        shutil.rmtree(out / protocol.name / name, ignore_errors=True)
+    (out / protocol.name / "protocol.yaml").unlink(missing_ok=True)
 
 
 def _agents(given: str | None) -> list[str] | None:
@@ -259,10 +245,12 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     if args.checkpoint_minutes is not None and not args.checkpoint_minutes >= 0:
         raise UsageError(f"--checkpoint-minutes must be >= 0, got {args.checkpoint_minutes}")
     from eval_protocols import spec
+    from eval_protocols.jobs import finished_runs
     from eval_protocols.runner import (
         Interrupted,
         RunOptions,
         check_agents,
+        part,
         run_protocols,
         sole_sweep,
     )
@@ -272,7 +260,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     protocols = [spec.load(name, args.scale) for name in args.protocols]
     agents = _agents(args.agents)
-    for protocol in protocols:
+    for protocol in protocols:  # here too: before --force deletes anything
         check_agents(protocol, agents)
     _check_out_folder(args.out, protocols)
     if args.tensorboard is not None:
@@ -291,8 +279,8 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         with sole_sweep([args.out / p.name for p in protocols]):  # --force deletes under it
             if args.force:
                 for protocol in protocols:
-                    _remove_results(args.out / protocol.name, agents)
-            skipped = {p.name: len(_finished_runs(args.out / p.name, agents)) for p in protocols}
+                    _remove_results(protocol, args.out, agents)
+            skipped = {p.name: finished_runs(part(p, agents), args.out) for p in protocols}
             results = run_protocols(
                 protocols,
                 args.out,

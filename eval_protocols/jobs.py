@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import shutil
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,6 +132,34 @@ def expected_cost(job: Job) -> float:
 def schedule(jobs: Iterable[Job]) -> list[Job]:
     """``jobs`` longest expected first (so workers finish together); ties by name and seeds."""
     return sorted(jobs, key=lambda j: (-expected_cost(j), j.protocol.name, j.keys))
+
+
+def phases(protocol: Protocol) -> list[Protocol]:
+    """The sweeps a protocol's runs belong to: its tuning sweep (if it tunes), then itself."""
+    return [protocol.tuning(), protocol] if protocol.tune else [protocol]
+
+
+def finished_runs(protocol: Protocol, out: Path) -> int:
+    """How many of ``protocol``'s runs, tuning runs included, are finished under ``out``."""
+    return sum(
+        (run_dir(out, phase, run) / f"seed-{seed}.csv").exists()
+        for phase in phases(protocol)
+        for run in phase.runs()
+        for seed in phase.seeds
+    )
+
+
+def remove_runs(protocol: Protocol, out: Path) -> None:
+    """Remove ``protocol``'s runs and tuning runs under ``out``, and its batches' checkpoints.
+
+    For a part (``Protocol.only``), the other agents' runs stay. A checkpoint left would be
+    resumed, not rerun.
+    """
+    for phase in phases(protocol):
+        for run in phase.runs():
+            shutil.rmtree(run_dir(out, phase, run), ignore_errors=True)
+        for job in plan(phase, out):  # every batch of the runs just removed
+            job.checkpoint_path.unlink(missing_ok=True)
 
 
 def clean_stale_files(protocol: Protocol, out: Path) -> None:

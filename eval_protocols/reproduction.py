@@ -91,8 +91,12 @@ BLOCK = re.compile(
 DIGEST_KEY = "Description"
 """The PNG text chunk holding a figure's digest."""
 HEADING = re.compile(r"^(?P<level>#{1,6}) (?P<title>.+)$", re.M)
-FENCE = re.compile(r"^(?P<fence>```|~~~).*?^(?P=fence)[^\n]*$", re.M | re.S)
-"""A fenced code block, whose lines are code, not headings (a shell comment starts with #)."""
+FENCE = re.compile(
+    r"^(?P<b>`{3,}).*?\n(?P=b)`*[ \t]*$|^(?P<t>~{3,}).*?\n(?P=t)~*[ \t]*$",
+    re.M | re.S,
+)
+"""A fenced code block, closed by a line of at least its opening's backticks (or tildes); its
+lines are code, not headings (a shell comment starts with #)."""
 VERDICT = re.compile(r"\n\n\*\*(?P<verdict>[^*]+?)\.?\*\*")
 """A verdict: the bold words that open a paragraph of a section (a trailing full stop dropped)."""
 
@@ -553,7 +557,8 @@ def _pending(name: str) -> str:
         return f"`{name}`"
     if all(done.values()):
         return f"`{name}` (every agent's reference files ship)"
-    ship, left = ([f"`{a}`" for a, d in done.items() if d is wanted] for wanted in (True, False))
+    ship = [f"`{agent}`" for agent, complete in done.items() if complete]
+    left = [f"`{agent}`" for agent, complete in done.items() if not complete]
     return f"`{name}` (the reference files of {', '.join(ship)} ship; {', '.join(left)} to run)"
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "check_agents",
     "execute",
     "expected_cost",
+    "part",
     "plan",
     "record_failure",
     "run_protocol",
@@ -156,9 +157,10 @@ def run_protocols(
     agent is evaluated at its chosen point (``eval_protocols.tuning``).
 
     ``command`` (the command line) is appended to each protocol's ``commands.txt``. ``agents``
-    (labels; None: all) trains only those agents' runs: a sweep in parts (across machines, or
-    sessions shorter than the whole) whose folder ends as one sweep's would. Each tuned agent's
-    point is still chosen from every tuning run in the folder.
+    (labels; None: all) trains only those agents' runs: a sweep in parts (in sittings shorter
+    than the whole) into one folder, whose run files and tuning choice end as one whole sweep's.
+    Each tuned agent's point is chosen from every tuning run in the folder; a part without
+    tuned agents chooses nothing.
 
     Returns:
         {protocol name: {"<label>/seed-<s>": status}} (tuning runs as ``tuning/<label>/...``),
@@ -194,16 +196,16 @@ def run_protocols(
                 clean_stale_files(protocol.tuning(), out)
         how = (out, jobs, executor, address, progress, options)
         results: dict[str, dict[str, str]] = {name: {} for name in names}
-        tuning = [_part(p.tuning(), agents) for p in protocols if p.tune]
+        tuning = [part(p.tuning(), agents) for p in protocols if p.tune]
         tuning = [t for t in tuning if t.agents]
         if tuning:
             for name, statuses in _run_jobs(tuning, *how).items():
                 results[name].update({f"tuning/{key}": status for key, status in statuses.items()})
         evaluation = []
         for protocol in protocols:
-            if protocol.tune:
+            if part(protocol, agents).tune:  # the choice is made from every agent's tuning runs
                 protocol = _chosen_evaluation(protocol, out, results[protocol.name], agents)
-            protocol = _part(protocol, agents)
+            protocol = part(protocol, agents)
             if protocol.agents:
                 evaluation.append(protocol)
         for name, statuses in _run_jobs(evaluation, *how).items():
@@ -211,7 +213,7 @@ def run_protocols(
         return results
 
 
-def _part(protocol: Protocol, agents: Sequence[str] | None) -> Protocol:
+def part(protocol: Protocol, agents: Sequence[str] | None) -> Protocol:
     """The part of ``protocol`` that trains ``agents`` (None: all of it)."""
     return protocol if agents is None else protocol.only(agents)
 
@@ -238,7 +240,7 @@ def _chosen_evaluation(
     failed = set(protocol.tune.grid) - set(chosen)
     for label in failed if agents is None else failed & set(agents):
         statuses[f"{label}/*"] = "not run: none of its tuning runs finished"
-    agents = {
+    kept = {
         k: v for k, v in evaluation.agents.items() if k not in protocol.tune.grid or k in chosen
     }
-    return dataclasses.replace(evaluation, agents=agents)
+    return dataclasses.replace(evaluation, agents=kept)

@@ -1,5 +1,6 @@
 """A sweep in parts (``ge-eval run --agents``): the folder ends as one whole sweep's would."""
 
+import dataclasses
 import gzip
 import json
 
@@ -7,9 +8,18 @@ import pytest
 
 from eval_protocols import spec
 from eval_protocols.cli import main as ge_eval
+from eval_protocols.jobs import plan
 from eval_protocols.reference import write_reference
-from tests.eval_protocols.protocol_helpers import ONE_PROCESS, csv_bytes
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS, csv_bytes, tiny_protocol
 from tests.eval_protocols.test_tuning import TUNED
+
+TUNED_AND_GRID = tiny_protocol(
+    name="tuned-chain",
+    seeds=2,
+    scales=None,
+    grid={"dqn": {"epsilon": [0.05, 0.5]}},  # dqn: a grid, not tuned
+    tune={"seeds": [10], "grid": {"ge": {"rho": [-7.0, -1.0]}}},
+)
 
 
 def run(path, out, *extra):
@@ -34,6 +44,41 @@ def test_a_tuned_protocol_swept_agent_by_agent_writes_the_whole_sweeps_files(
     assert run(path, tmp_path / "parts", "--agents", "ge") == 0
     # ge's point is chosen with dqn's tuning runs in the folder: the choice covers both
     assert folder_files(tmp_path / "parts") == folder_files(tmp_path / "whole")
+
+
+def test_a_part_without_tuned_agents_leaves_the_tuning_choice_to_the_part_with_them(
+    write_protocol, tmp_path
+):
+    path = write_protocol(TUNED_AND_GRID)
+    assert run(path, tmp_path / "whole") == 0
+    assert run(path, tmp_path / "parts", "--agents", "dqn") == 0
+    assert not (tmp_path / "parts" / "tuned-chain" / "tuning").exists()
+    assert run(path, tmp_path / "parts", "--agents", "ge") == 0
+    assert folder_files(tmp_path / "parts") == folder_files(tmp_path / "whole")
+
+
+def result_times(folder, runs):
+    """{result CSV: its mtime} of the run folders ``folder/<runs>`` (a glob)."""
+    csvs = folder.glob(f"{runs}/seed-*.csv")
+    return {p: p.stat().st_mtime_ns for p in csvs if p.stem.removeprefix("seed-").isdigit()}
+
+
+def test_force_on_a_part_removes_its_runs_and_checkpoints_and_keeps_the_others(
+    write_protocol, tmp_path
+):
+    path, out = write_protocol(TUNED_AND_GRID), tmp_path / "out"
+    assert run(path, out) == 0
+    folder = out / "tuned-chain"
+    others, ours = (result_times(folder, pattern) for pattern in ("runs/dqn__*", "**/runs/ge*"))
+    assert len(others) == 4 and len(ours) == 4  # dqn: 2 points x 2 seeds; ge: 2 tuning, 2 runs
+    ge = spec.load(str(path)).only(["ge"])
+    for phase in (ge.tuning(), ge):  # checkpoints a kill left; resuming one would fail its run
+        for job in plan(phase, tmp_path / "nothing-finished"):
+            dataclasses.replace(job, out=out).checkpoint_path.write_text("not a checkpoint")
+    assert run(path, out, "--agents", "ge", "--force") == 0
+    assert not list(folder.glob("**/.checkpoint-*"))
+    assert result_times(folder, "runs/dqn__*") == others
+    assert all(p.stat().st_mtime_ns != ours[p] for p in ours)
 
 
 def test_a_part_skips_and_force_reruns_only_its_own_agents(write_protocol, tmp_path, capsys):

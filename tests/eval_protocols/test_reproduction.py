@@ -163,7 +163,8 @@ def test_a_verdicts_block_links_each_sections_verdict_and_names_the_figures_not_
 def test_lines_of_a_fenced_code_block_are_not_headings():
     fenced = VERDICTS.replace(
         "Text with **bold words**",
-        "```sh\n## a shell comment, not a heading\n\n**Not a verdict.**\n```\n\nText with **bold words**",
+        "````md\n```sh\n## a shell comment, not a heading\n```\n\n**Not a verdict.**\n````\n\n"
+        "Text with **bold words**",
     )
     assert reproduction.verdicts_table(fenced) == reproduction.verdicts_table(VERDICTS)
     assert list(reproduction.anchors(fenced).values()) == list(

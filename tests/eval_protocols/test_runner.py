@@ -369,7 +369,7 @@ def test_ge_eval_run_saves_each_local_job_every_10_minutes_unless_told_otherwise
 
     given = []
 
-    def record(protocols, out, jobs, executor, address, progress, options, command):
+    def record(protocols, out, jobs, executor, address, progress, options, command, agents):
         given.append(options)
         return {p.name: {} for p in protocols}
 
