@@ -26,6 +26,7 @@ from eval_protocols.jobs import (
     RunOptions,
     clean_stale_files,
     expected_cost,
+    phases,
     plan,
     schedule,
 )
@@ -190,10 +191,8 @@ def run_protocols(
             for protocol in protocols:
                 with open(out / protocol.name / "commands.txt", "a") as f:
                     f.write(command + "\n")
-        for protocol in protocols:
-            clean_stale_files(protocol, out)
-            if protocol.tune:
-                clean_stale_files(protocol.tuning(), out)
+        for phase in (phase for protocol in protocols for phase in phases(protocol)):
+            clean_stale_files(phase, out)
         how = (out, jobs, executor, address, progress, options)
         results: dict[str, dict[str, str]] = {name: {} for name in names}
         tuning = [part(p.tuning(), agents) for p in protocols if p.tune]
