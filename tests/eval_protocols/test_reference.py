@@ -112,30 +112,41 @@ def test_the_figure_2_references_ship_with_the_package():
     assert set(FIGURE_2) <= set(shipped_names())
 
 
-def test_a_full_budget_study_reports_beside_the_shipped_fig2b_runs(tmp_path, capsys):
-    # a user's study of fig2b's task and budget: here the shipped DQN runs, relabelled "mine"
-    # and written as a results folder, so that no test trains 600 episodes
-    shipped = load_reference("fig2b-chain-n50")
+FIGURES = sorted(
+    n for n in shipped_names() if n == "fig2b-chain-n50" or n.startswith(("fig3", "fig4"))
+)
+"""The shipped references of Figures 3 and 4 (a part of one reports too) and one of Figure 2's."""
+
+
+@pytest.mark.parametrize("name", FIGURES)
+def test_a_full_budget_study_reports_beside_each_shipped_figure(name, tmp_path, capsys):
+    # a user's study of the figure's task and budget: here the shipped runs of one of its agents,
+    # relabelled "mine" and written as a results folder, so that no test trains a full budget
+    shipped = load_reference(name)
+    theirs = shipped.labels[-1]
+    algorithm = spec.load(name).agents[theirs].algorithm
     folder = tmp_path / "my-study"
-    source = dict(spec.load("fig2b-chain-n50").source, name="my-study")
-    source["agents"] = {"mine": {"algorithm": "dqn", "config": {"epsilon": 0.1}}}
+    source = dict(spec.load(name).source, name="my-study")
+    source.pop("tune", None)
+    source["agents"] = {"mine": {"algorithm": algorithm}}
     folder.mkdir()
     (folder / "protocol.yaml").write_text(yaml.safe_dump(source, sort_keys=False))
-    mine = shipped.frame[shipped.frame["agent"] == "dqn"].assign(agent="mine")
+    mine = shipped.frame[shipped.frame["agent"] == theirs].assign(agent="mine")
     for seed, rows in mine.groupby("seed"):
         path = folder / "runs" / "mine" / f"seed-{seed}"
         path.parent.mkdir(parents=True, exist_ok=True)
         rows.to_csv(path.with_suffix(".csv"), index=False)
-        summary = {**shipped.summaries[("dqn", seed)], "seed": int(seed), "seed_schedule": 2}
+        summary = {**shipped.summaries[(theirs, seed)], "seed": int(seed), "seed_schedule": 2}
         path.with_suffix(".json").write_text(json.dumps(summary))
-    assert main(["report", str(folder), "--reference", "fig2b-chain-n50"]) == 0
+    assert main(["report", str(folder), "--reference", name]) == 0
     text = capsys.readouterr().out
-    for label in ("mine", "ge-paper", "ge", "noisynet", "noisynet-ge", "dqn", "bdqn"):
-        assert f"| {label} | 20 of 20 finished" in text, label
-    ours, theirs = _row(text, "mine"), _row(text, "dqn")  # the same runs: the same numbers
-    assert ours[2] == theirs[2] and ours[4:] == theirs[4:]  # (IQM's resamples come in turn)
-    assert ours[3].split()[0] == theirs[3].split()[0]
-    for label in ("ge-paper", "ge", "noisynet", "dqn", "bdqn"):
+    runs = len(spec.load(name).seeds)
+    for label in ("mine", *shipped.labels):
+        assert f"| {label} | {runs} of {runs} finished" in text, label
+    ours, reference = _row(text, "mine"), _row(text, theirs)  # the same runs: the same numbers
+    assert ours[2] == reference[2] and ours[4:] == reference[4:]  # (IQM's resamples come in turn)
+    assert ours[3].split()[0] == reference[3].split()[0]
+    for label in shipped.labels:
         assert f"P(mine > {label}) on the final windowed metric: " in text
 
 
