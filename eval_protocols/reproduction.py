@@ -727,6 +727,13 @@ def render(
             "experiment than its protocol file (task, budget, window or seeds): rerun it "
             "(make reproduce) before reporting it"
         )
+    missing = sorted({r.agent for r in protocol.runs() if r.label not in reference.labels})
+    if missing:
+        raise ValueError(
+            f"line {block.line}: the shipped reference files of {protocol.name} lack agent "
+            f"{', '.join(missing)}: run them (ge-eval run {protocol.name} --agents "
+            f"{','.join(missing)}) and write their reference files before reporting it"
+        )
     if block.kind == "figure":
         return _render_figure(reference, protocol, root, words[1], draw)
     if block.kind == "grid":

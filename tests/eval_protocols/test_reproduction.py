@@ -43,12 +43,6 @@ def test_make_reproduce_reruns_every_protocol_the_report_reports():
     assert reported == set(listed.replace("\\\n", " ").split())
 
 
-def test_the_repository_report_reads_only_protocols_whose_every_agent_ships():
-    for name in reproduction.reported_protocols((ROOT / "REPRODUCTION.md").read_text()):
-        labels = sorted({run.label for run in spec.load(name).runs()})
-        assert load_reference(name).labels == labels, name
-
-
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
     """A small report of the shipped fig2a references, its blocks written."""
@@ -466,3 +460,17 @@ def test_a_protocol_changed_without_new_reference_files_is_refused(written, monk
     monkeypatch.setattr(reproduction.spec, "load", with_more_seeds)
     with pytest.raises(ValueError, match="fig2a-chain-n10 ran another experiment"):
         reproduction.check(written)
+
+
+def test_a_block_of_a_protocol_whose_reference_lacks_an_agent_names_it_and_the_command():
+    # a sweep in parts ships each agent's files as it finishes: a report waits for the last one
+    shipped = load_reference("fig2a-chain-n10")
+    part = dataclasses.replace(shipped, frame=shipped.frame[shipped.frame["agent"] != "bdqn"])
+    block = reproduction.blocks(REPORT)[1]  # the cost line, which any agent's files would give
+    with pytest.raises(ValueError) as refused:
+        reproduction.render(block, ROOT, False, lambda name: (part, spec.load(name)))
+    assert str(refused.value) == (
+        "line 8: the shipped reference files of fig2a-chain-n10 lack agent bdqn: run them "
+        "(ge-eval run fig2a-chain-n10 --agents bdqn) and write their reference files before "
+        "reporting it"
+    )
