@@ -547,18 +547,25 @@ def verdicts_table(text: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def agents_to_run(protocol, shipped: list[str]) -> list[str]:
+    """The protocol's agents, in its order, with a run whose label ``shipped`` lacks.
+
+    A grid agent ships a file per grid point, so it is to run until every point ships.
+    """
+    missing = {r.agent for r in protocol.runs() if r.label not in shipped}
+    return [agent for agent in protocol.agents if agent in missing]
+
+
 def _pending(name: str) -> str:
     """A protocol not reported yet, with the agents whose reference files already ship."""
-    shipped = set(shipped_labels(name))
     protocol = spec.load(name)
-    runs = protocol.runs()  # a grid agent ships a file per grid point
-    done = {a: all(r.label in shipped for r in runs if r.agent == a) for a in protocol.agents}
-    if not any(done.values()):
+    to_run = agents_to_run(protocol, shipped_labels(name))
+    if len(to_run) == len(protocol.agents):
         return f"`{name}`"
-    if all(done.values()):
+    if not to_run:
         return f"`{name}` (every agent's reference files ship)"
-    ship = [f"`{agent}`" for agent, complete in done.items() if complete]
-    left = [f"`{agent}`" for agent, complete in done.items() if not complete]
+    ship = [f"`{agent}`" for agent in protocol.agents if agent not in to_run]
+    left = [f"`{agent}`" for agent in protocol.agents if agent in to_run]
     return f"`{name}` (the reference files of {', '.join(ship)} ship; {', '.join(left)} to run)"
 
 
@@ -727,7 +734,7 @@ def render(
             "experiment than its protocol file (task, budget, window or seeds): rerun it "
             "(make reproduce) before reporting it"
         )
-    missing = sorted({r.agent for r in protocol.runs() if r.label not in reference.labels})
+    missing = sorted(agents_to_run(protocol, reference.labels))
     if missing:
         raise ValueError(
             f"line {block.line}: the shipped reference files of {protocol.name} lack agent "
