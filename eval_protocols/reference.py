@@ -1,7 +1,9 @@
 """Reference results: one compact file per agent of a results folder, shipped for built-ins.
 
 ``ge-eval reference DIR/<protocol>`` writes ``<out>/<protocol>/<label>.json.gz`` per agent label:
-what the report, the plots and the aggregate scores read of that agent's runs, and no more.
+what the report, the plots and the aggregate scores read of that agent's runs, and no more; for a
+tuned protocol, the same of its tuning sweep's runs in ``<out>/<protocol>/tuning/``, one file per
+grid point (``<label>__<point>.json.gz``).
 
 - ``task``, ``budget``, ``window``, ``seeds``, ``seed_schedule``: what the runs ran under, which
   a comparison must match;
@@ -166,9 +168,31 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
     """Write a reference file per agent label of results folder ``folder``; the paths.
 
     Every run must be finished (a result CSV and a summary per seed), so that a reference
-    never stands for fewer runs than it says.
+    never stands for fewer runs than it says. A tuned protocol's tuned agents also need every
+    run of their tuning sweep, whose files go to ``<out>/<protocol>/tuning/``: a reference of
+    a tuned protocol shows what its choice was made on and what the tuning cost.
     """
+    written = _write_agents(folder, protocol, out)
+    if protocol.tune is not None:
+        tuned = {path.name.removesuffix(SUFFIX) for path in written} & set(protocol.tune.grid)
+        sweep = protocol.tuning()
+        needed = {run.label for run in sweep.runs() if run.agent in tuned}
+        finished = {p.parent.name for p in Path(folder, "tuning").glob("runs/*/seed-*[0-9].csv")}
+        if missing := sorted(needed - finished):
+            raise ValueError(
+                f"{folder}: no finished tuning runs of {', '.join(missing)}; a tuned agent's "
+                "reference needs its whole tuning sweep (ge-eval run resumes it)"
+            )
+        if needed:
+            written += _write_agents(Path(folder, "tuning"), sweep, out, needed)
+    return written
+
+
+def _write_agents(folder: Path, protocol, out: Path, labels=None) -> list[Path]:
+    """Write the reference file of each agent label (of ``labels``, if given) of ``folder``."""
     frame, summaries = load_results(folder), load_summaries(folder)
+    if labels is not None:
+        frame = frame[frame["agent"].isin(labels)]
     visits, training = load_sidecars(folder, "visits"), load_sidecars(folder, "training")
     trajectories = load_sidecars(folder, "trajectories")
     grid = observation_grid(protocol) if not trajectories.empty else None
@@ -200,7 +224,7 @@ def write_reference(folder: Path, protocol, out: Path) -> list[Path]:
             **({"coverage_grid": grid} if grid is not None else {}),
             "runs": runs,
         }
-        path = Path(out) / protocol.name / f"{label}{SUFFIX}"
+        path = Path(out) / protocol.folder / f"{label}{SUFFIX}"
         data = gzip.compress(json.dumps(record, separators=(",", ":")).encode(), mtime=0)
         write_atomic(path, lambda f, data=data: f.write(data), mode="wb")
         written.append(path)
@@ -237,6 +261,8 @@ class Reference:
     final_log: pd.DataFrame = field(default_factory=pd.DataFrame)
     coverage: pd.DataFrame = field(default_factory=pd.DataFrame)
     coverage_grid: dict[str, Any] | None = None
+    tuning: Reference | None = None
+    """A tuned protocol's tuning runs (its ``tuning/`` files), None where none ship."""
 
     @property
     def labels(self) -> list[str]:
@@ -326,8 +352,18 @@ def load_reference(name_or_path: str) -> Reference:
     frame = pd.concat(frames, ignore_index=True)
     visited = pd.concat(visits, ignore_index=True) if visits else pd.DataFrame()
     coverage = pd.DataFrame(cells, columns=["agent", "seed", "iteration", "cell"])
+    sweep = folder / "tuning"
+    tuning = load_reference(str(sweep)) if any(sweep.glob(f"*{SUFFIX}")) else None
     return Reference(
-        name_or_path, first, frame, summaries, visited, pd.DataFrame(finals), coverage, grid
+        name_or_path,
+        first,
+        frame,
+        summaries,
+        visited,
+        pd.DataFrame(finals),
+        coverage,
+        grid,
+        tuning,
     )
 
 

@@ -21,8 +21,9 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
 - ``scores PROTOCOL ours=LABEL[,LABEL]``: per agent, its runs, their final windowed metric and
   IQM, and P(LABEL > agent) over the seeds both ran, a column per LABEL (the sparse tasks, which
   have no lucky starts).
-- ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a row per value
-  of the first axis and a column per value of the second (Figure 5).
+- ``grid PROTOCOL AGENT``: a grid agent's final windowed metric per grid point, a column per
+  value of the last axis and a row per combination of the others' (Figure 5); of a tuned
+  protocol, the agent's tuning grid, from its tuning runs.
 - ``coverage PROTOCOL ours=LABEL``: per agent, how many cells of a grid over the observation
   space each recorded iteration's training episodes visited, and P(LABEL > agent) on that
   number over the seeds both ran (Figure 3d).
@@ -31,9 +32,13 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
   training log's last row).
 - ``dead-units PROTOCOL``: per agent, each hidden layer's share of units that no recent stored
   state activates under the mean theta at the end of training, mean [95% CI] over its runs.
-- ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions.
+- ``cost PROTOCOL``: the runs' lockstep batches and their summed wall time, and the versions;
+  of a tuned protocol, its tuning runs' first, then the reported runs', then both together.
 - ``tuning PROTOCOL``: a tuned protocol's tuning budget per agent (grid points x tuning seeds,
-  and whether every agent has the same) and the point tuning chose for each.
+  and whether every agent has the same) and the point tuning chose for each, with its tuning
+  score; a point other than the one its shipped tuning runs choose is refused.
+
+A tuned protocol's blocks need the tuning runs of every agent its reference files hold.
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
 - ``verdicts``: each ``## `` section's verdict (the bold words opening one of its paragraphs),
@@ -56,6 +61,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import itertools
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -427,33 +433,58 @@ def _final_rows(reference: Reference, protocol, values, columns: list[str]) -> l
     return lines
 
 
+def _spent(runs: Reference) -> tuple[str, float]:
+    """'N runs in B lockstep batches', and the batches' summed wall time in hours."""
+    walls = {  # a run's batch (a run alone: itself) -> the batch's wall time
+        tuple(summary.get("lockstep_batch") or [f"{agent}/seed-{seed}"]): summary.get("wall_s")
+        or 0.0
+        for (agent, seed), summary in runs.summaries.items()
+    }
+    return f"{len(runs.summaries)} runs in {len(walls)} lockstep batches", sum(
+        walls.values()
+    ) / 3600
+
+
+def _versions(runs: Reference) -> set[str]:
+    return {
+        ", ".join(f"{k} {v}" for k, v in sorted((summary.get("versions") or {}).items()))
+        for summary in runs.summaries.values()
+    }
+
+
 def cost_line(reference: Reference) -> str:
-    """The ``cost`` block: runs, lockstep batches, their summed wall time, and the versions."""
-    batches, versions = {}, set()
-    for (agent, seed), summary in reference.summaries.items():
-        key = tuple(summary.get("lockstep_batch") or [f"{agent}/seed-{seed}"])
-        batches[key] = summary.get("wall_s") or 0.0
-        versions.add(
-            ", ".join(f"{k} {v}" for k, v in sorted((summary.get("versions") or {}).items()))
-        )
+    """The ``cost`` block: runs, lockstep batches, their summed wall time, and the versions.
+
+    With tuning runs, their cost first, then the reported runs', then the two together.
+    """
+    sweep = reference.tuning
+    versions = _versions(reference) | (_versions(sweep) if sweep is not None else set())
     named = (
         "; ".join(sorted(versions))
         if len(versions) == 1
         else f"versions differ between runs: {' | '.join(sorted(versions))}"
     )
-    return (
-        f"{len(reference.summaries)} runs in {len(batches)} lockstep batches, "
-        f"{sum(batches.values()) / 3600:.2f} h of wall time summed over the batches (one core "
-        f"each); {named}.\n"
-    )
+    runs, hours = _spent(reference)
+    if sweep is None:
+        spent = f"{runs}, {hours:.2f} h of wall time summed over the batches"
+    else:
+        tuning_runs, tuning_hours = _spent(sweep)
+        spent = (
+            f"tuning: {tuning_runs}, {tuning_hours:.2f} h; evaluation: {runs}, {hours:.2f} h; "
+            f"{tuning_hours + hours:.2f} h of wall time in all, summed over the batches"
+        )
+    return f"{spent} (one core each); {named}.\n"
 
 
 def grid_table(reference: Reference, protocol, agent: str) -> str:
     """The ``grid`` block: a grid agent's final windowed metric per point, mean [95% CI].
 
-    Rows are the values of the grid's first axis, columns those of its second (one column for
-    a grid of one axis).
+    A column per value of the grid's last axis, a row per combination of the others' values
+    (one column for a grid of one axis). For a tuned protocol, the agent's tuning grid, from
+    its tuning runs.
     """
+    if protocol.tune is not None:
+        reference, protocol = reference.tuning, protocol.tuning()
     axes = list(protocol.grid[agent])
     values = [protocol.grid[agent][axis] for axis in axes]
     finals = final_by_run(reference.frame, protocol.metrics.window)
@@ -462,13 +493,15 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
         for run in protocol.runs()
         if run.agent == agent and run.label in finals
     }
-    columns = values[1] if len(axes) == 2 else [None]
-    header = [f"{axes[0]} \\ {axes[1]}" if len(axes) == 2 else axes[0]]
-    header += [f"{axes[1]} = {c:g}" for c in columns] if len(axes) == 2 else ["final metric"]
+    *rows, last = values if len(axes) > 1 else [*values, None]
+    columns = last if len(axes) > 1 else [None]
+    header = [f"{', '.join(axes[:-1])} \\ {axes[-1]}" if len(axes) > 1 else axes[0]]
+    header += [f"{axes[-1]} = {c:g}" for c in columns] if len(axes) > 1 else ["final metric"]
     lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
-    for row in values[0]:
-        keys = [(row, c) if len(axes) == 2 else (row,) for c in columns]
-        lines.append(f"| {row:g} | " + " | ".join(cells.get(k, "-") for k in keys) + " |")
+    for row in itertools.product(*rows):
+        keys = [(*row, c) if len(axes) > 1 else row for c in columns]
+        cell_texts = " | ".join(cells.get(k, "-") for k in keys)
+        lines.append(f"| {', '.join(f'{v:g}' for v in row)} | {cell_texts} |")
     runs = sorted({len(v) for k, v in finals.items() if k.startswith(f"{agent}__")}) or [0]
     seeds = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
     return "\n".join(lines) + f"\n\n{seeds} seeds per grid point.\n"
@@ -477,15 +510,47 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
 def tuning_line(reference: Reference, protocol) -> str:
     """The ``tuning`` block: each tuned agent's tuning budget and the point tuning chose.
 
-    The chosen point is read from the reference's runs of the agent (their resolved config).
+    The chosen point is read from the reference's runs of the agent (their resolved config);
+    with the tuning runs shipped, it comes with its tuning score, and a point that is not the
+    one the tuning runs choose is refused.
     """
     chosen = []
     for label, axes in protocol.tune.grid.items():
         runs = [s["resolved_config"] for (a, _), s in reference.summaries.items() if a == label]
         points = {tuple((axis, config.get(axis)) for axis in axes) for config in runs}
-        point = ", ".join(f"{k}={v}" for k, v in points.pop()) if len(points) == 1 else "-"
-        chosen.append(f"`{label}` {point}")
+        if len(points) != 1:
+            chosen.append(f"`{label}` -")
+            continue
+        point = points.pop()
+        text = ", ".join(f"{k}={v}" for k, v in point)
+        if reference.tuning is not None:
+            text += f" ({_tuning_score(reference.tuning, protocol, label, dict(point))})"
+        chosen.append(f"`{label}` {text}")
     return f"{tuning.budget_line(protocol)} Chosen: {'; '.join(chosen)}.\n"
+
+
+def _tuning_score(runs: Reference, protocol, label: str, point: dict) -> str:
+    """The tuning score of ``label``'s chosen ``point``; ValueError if tuning chose another."""
+    sweep = protocol.tuning()
+    finals = final_by_run(runs.frame, protocol.metrics.window)
+    rule = tuning.RULES[protocol.tune.select]
+    scores = {
+        run.label: float(rule(finals[run.label]))
+        for run in sweep.runs()
+        if run.agent == label and run.label in finals
+    }
+    best = max(scores, key=scores.get)  # the first of equal scores, in grid order, as tuning
+    ran = next(r.label for r in sweep.runs() if r.agent == label and _at(r.config, point))
+    if ran != best:
+        raise ValueError(
+            f"{protocol.name}: {label}'s runs ran {ran.split('__')[1]}, but its tuning runs "
+            f"choose {best.split('__')[1]}"
+        )
+    return f"best of {len(scores)} tuning points: {scores[best]:.2f}"
+
+
+def _at(config: dict, point: dict) -> bool:
+    return all(config[axis] == value for axis, value in point.items())
 
 
 def reported_protocols(text: str) -> set[str]:
@@ -554,6 +619,13 @@ def agents_to_run(protocol, shipped: list[str]) -> list[str]:
     """
     missing = {r.agent for r in protocol.runs() if r.label not in shipped}
     return [agent for agent in protocol.agents if agent in missing]
+
+
+def _untuned(reference: Reference, protocol) -> list[str]:
+    """The tuned agents of the reference whose tuning runs it lacks (some or all)."""
+    shipped = reference.tuning.labels if reference.tuning is not None else []
+    tuned = set(reference.labels) & set(protocol.tune.grid)
+    return sorted(agents_to_run(protocol.tuning().only(tuned), shipped)) if tuned else []
 
 
 def _pending(name: str) -> str:
@@ -741,13 +813,20 @@ def render(
             f"{', '.join(missing)}: run them (ge-eval run {protocol.name} --agents "
             f"{','.join(missing)}) and write their reference files before reporting it"
         )
+    if protocol.tune is not None and (missing := _untuned(reference, protocol)):
+        raise ValueError(
+            f"line {block.line}: the shipped reference files of {protocol.name} lack the tuning "
+            f"runs of {', '.join(missing)}: write its reference files again from a results "
+            "folder that has them (ge-eval reference)"
+        )
     if block.kind == "figure":
         return _render_figure(reference, protocol, root, words[1], draw)
     if block.kind == "grid":
-        if words[1] not in protocol.grid or len(protocol.grid[words[1]]) > 2:
+        grid = protocol.tune.grid if protocol.tune is not None else protocol.grid
+        if words[1] not in grid:
             raise ValueError(
-                f"line {block.line}: {words[1]!r} is not a grid agent of one or two axes of "
-                f"{protocol.name}"
+                f"line {block.line}: {words[1]!r} is not a grid agent of {protocol.name} "
+                f"(its grid agents: {', '.join(grid) or 'none'})"
             )
         return grid_table(reference, protocol, words[1]), None
     if block.kind == "tuning":

@@ -172,3 +172,10 @@ def test_every_shipped_reference_is_of_its_built_in_protocol(name):
     runs = reference.frame[reference.frame["phase"] == "train"].groupby(["agent", "seed"])
     assert runs.ngroups == len(reference.labels) * len(protocol.seeds)
     assert (runs.size() == protocol.budget.episodes).all()
+    if protocol.tune is not None:  # with the whole tuning sweep of each agent it holds
+        sweep = protocol.tuning()
+        assert reference.tuning.experiment == experiment(sweep)
+        tuned = set(reference.labels) & set(protocol.tune.grid)
+        assert set(reference.tuning.labels) == {r.label for r in sweep.runs() if r.agent in tuned}
+        runs = reference.tuning.frame.query("phase == 'train'").groupby(["agent", "seed"])
+        assert runs.ngroups == len(reference.tuning.labels) * len(sweep.seeds)

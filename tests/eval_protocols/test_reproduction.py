@@ -14,7 +14,7 @@ from eval_protocols.cli import main
 from eval_protocols.plots import folder_figures, plt
 from eval_protocols.reference import Reference, load_reference
 from eval_protocols.results import load_results, load_sidecars
-from tests.eval_protocols.protocol_helpers import ONE_PROCESS
+from tests.eval_protocols.protocol_helpers import ONE_PROCESS, tiny_protocol
 
 ROOT = Path(__file__).resolve().parents[2]
 REPORT = """# A report
@@ -449,6 +449,29 @@ def test_a_grid_table_has_a_row_per_rho_and_a_column_per_sigma_with_each_points_
     point = finals[finals["agent"] == "ge__rho=-1.0,sigma=0.1"]
     mean = point.groupby("seed")["metric"].apply(lambda m: m.to_numpy()[-3:].mean()).mean()
     assert lines[3].split(" | ")[2].startswith(f"{mean:.1f} [")
+
+
+def test_a_grid_table_of_three_axes_has_a_row_per_pair_of_the_first_two(write_protocol):
+    grid = {"learning_rate": [1e-3, 1e-4], "rho": [-7.0, -4.0], "resample": [10, 20]}
+    protocol = spec.load(str(write_protocol(tiny_protocol(seeds=2, grid={"ge": grid}))))
+    runs = [run for run in protocol.runs() if run.agent == "ge"]
+    frame = pd.DataFrame(  # each point's runs end at its index in grid order, seed 1 one higher
+        [
+            {"agent": run.label, "seed": seed, "episode": e, "metric": float(i + seed)}
+            for i, run in enumerate(runs)
+            for seed in (0, 1)
+            for e in range(protocol.metrics.window)
+        ]
+    )
+    lines = reproduction.grid_table(made_up_reference(frame, set()), protocol, "ge").splitlines()
+    assert lines[0] == "| learning_rate, rho \\ resample | resample = 10 | resample = 20 |"
+    assert [line.split(" [")[0] for line in lines[2:6]] == [
+        "| 0.001, -7 | 0.5",
+        "| 0.001, -4 | 2.5",
+        "| 0.0001, -7 | 4.5",
+        "| 0.0001, -4 | 6.5",
+    ]
+    assert lines[2].split(" | ")[2].startswith("1.5 [")
 
 
 def test_a_protocol_changed_without_new_reference_files_is_refused(written, monkeypatch):
