@@ -37,8 +37,6 @@ without its report, fails; ``write`` rewrites the blocks and their figures. The 
 - ``tuning PROTOCOL``: a tuned protocol's tuning budget per agent (grid points x tuning seeds,
   and whether every agent has the same) and the point tuning chose for each, with its tuning
   score; a point other than the one its shipped tuning runs choose is refused.
-
-A tuned protocol's blocks need the tuning runs of every agent its reference files hold.
 - ``bandit``: GE's cumulative regret on Gaussian bandits against exact Thompson sampling's, from
   the shipped record of ``eval_protocols.bandit``'s study.
 - ``verdicts``: each ``## `` section's verdict (the bold words opening one of its paragraphs),
@@ -52,6 +50,8 @@ A tuned protocol's blocks need the tuning runs of every agent its reference file
   line's coordinates and label, each image's values, the titles and axis labels; the bands
   derive from the same runs), which the check recomputes: a figure is checked without
   comparing pixels, so another matplotlib draws the same digest.
+
+A tuned protocol's blocks need the tuning runs of every agent its reference files hold.
 
 Intervals are 95% bootstrap CIs with a fixed seed (``eval_protocols.metrics``), so the same
 files always give the same text.
@@ -440,9 +440,8 @@ def _spent(runs: Reference) -> tuple[str, float]:
         or 0.0
         for (agent, seed), summary in runs.summaries.items()
     }
-    return f"{len(runs.summaries)} runs in {len(walls)} lockstep batches", sum(
-        walls.values()
-    ) / 3600
+    hours = sum(walls.values()) / 3600
+    return f"{len(runs.summaries)} runs in {len(walls)} lockstep batches", hours
 
 
 def _versions(runs: Reference) -> set[str]:
@@ -539,7 +538,7 @@ def _tuning_score(runs: Reference, protocol, label: str, point: dict) -> str:
         for run in sweep.runs()
         if run.agent == label and run.label in finals
     }
-    best = max(scores, key=scores.get)  # the first of equal scores, in grid order, as tuning
+    best = tuning.choose(scores)
     ran = next(r.label for r in sweep.runs() if r.agent == label and _at(r.config, point))
     if ran != best:
         raise ValueError(

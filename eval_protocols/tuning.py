@@ -60,7 +60,7 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
                 points[run.grid_point] = {k: run.config[k] for k in tuning.grid[label]}
         if not scores:
             continue
-        best = max(scores, key=scores.get)  # the first of equal scores, in grid order
+        best = choose(scores)
         chosen[label] = points[best]
         selection[label] = {
             "rule": protocol.tune.select,
@@ -72,6 +72,11 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
     write_csv_atomic(folder / "scores.csv", ["agent", "grid_point", "seed", "final"], scores_rows)
     write_text_atomic(folder / "selection.json", json.dumps(selection, indent=2) + "\n")
     return chosen
+
+
+def choose(scores: dict[str, float]) -> str:
+    """The point of the highest score; of equal scores, the first (``scores`` in grid order)."""
+    return max(scores, key=scores.get)
 
 
 def budget(protocol: Protocol) -> dict[str, tuple[int, int]]:
