@@ -590,7 +590,8 @@ def section_verdicts(text: str) -> list[tuple[str, str, str]]:
     for head, end in zip(heads, ends, strict=True):
         verdict = VERDICT.search(text, head.end(), end)
         if verdict:
-            found.append((head["title"].strip(), targets[head.start()], verdict["verdict"]))
+            words = " ".join(verdict["verdict"].split())  # a wrapped verdict, on one line
+            found.append((head["title"].strip(), targets[head.start()], words))
     return found
 
 

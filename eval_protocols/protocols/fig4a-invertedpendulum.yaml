@@ -1,8 +1,10 @@
 # Figure 4a, InvertedPendulum (dense reward): DDPG with Gaussian action noise vs DDPG with randomized critics (NoisyNet's, GE's).
 # The paper's claim: on the dense tasks action noise progresses faster; on the sparse ones the
 # randomized critics progress slightly faster. Metric: the return, as the paper plots.
-# Full budget: 15 iterations of 20 episodes (300 episodes; DDPG balances InvertedPendulum within
-# about 40,000 steps at these defaults, and a balanced episode lasts 1,000 steps).
+# Full budget: 15 iterations of 20 episodes (300 episodes). Measured (REPRODUCTION.md): on the
+# dense tasks every run's episodes shrink to a few steps once updates start, so its 300 episodes
+# are only 1,200-19,000 steps, short of the tens of thousands DDPG needs to balance
+# InvertedPendulum: these runs show the start of learning only.
 name: fig4a-invertedpendulum
 description: Figure 4a, InvertedPendulum (dense reward)
 env: {id: InvertedPendulum-v5}

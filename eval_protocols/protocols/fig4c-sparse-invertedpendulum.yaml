@@ -1,8 +1,8 @@
 # Figure 4c, Sparse InvertedPendulum: DDPG with Gaussian action noise vs DDPG with randomized critics (NoisyNet's, GE's).
 # The paper's claim: on the dense tasks action noise progresses faster; on the sparse ones the
 # randomized critics progress slightly faster. Metric: the episode length, as the paper plots.
-# Full budget: 15 iterations of 20 episodes (300 episodes; DDPG balances InvertedPendulum within
-# about 40,000 steps at these defaults, and a balanced episode lasts 1,000 steps).
+# Full budget: 15 iterations of 20 episodes (300 episodes; measured: 1,300-110,000 steps per run
+# on the sparse pendulums, and a balanced episode lasts 1,000 steps).
 name: fig4c-sparse-invertedpendulum
 description: Figure 4c, Sparse InvertedPendulum
 env: {id: SparseInvertedPendulum-v0}

@@ -123,7 +123,8 @@ Text with **bold words** inside a paragraph.
 
 ## Figure 5: GE's sensitivity to rho and sigma (Sparse CartPole)
 
-**Reproduced, with a condition.** Text.
+**Reproduced, with a
+condition.** Text.  <!-- a verdict wrapped over two lines: one table row -->
 
 ## Chain MDP, N = 10 (Figure 2a)
 
