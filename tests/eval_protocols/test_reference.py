@@ -8,7 +8,8 @@ import yaml
 
 from eval_protocols import spec
 from eval_protocols.cli import main
-from eval_protocols.reference import experiment, load_reference, shipped_names
+from eval_protocols.reference import experiment, load_reference, shipped_labels, shipped_names
+from eval_protocols.reproduction import agents_to_run
 from eval_protocols.results import load_results
 from tests.eval_protocols.protocol_helpers import ONE_PROCESS
 
@@ -105,11 +106,15 @@ def test_a_missing_reference_names_the_shipped_ones(built_in, capsys):
     assert "neither a shipped reference" in capsys.readouterr().err
 
 
-FIGURE_2 = ["fig2a-chain-n10", "fig2b-chain-n50", "fig2c-chain-n100", "fig2d-visits-n128"]
-
-
-def test_the_figure_2_references_ship_with_the_package():
-    assert set(FIGURE_2) <= set(shipped_names())
+def test_every_figure_of_the_paper_ships_reference_files():
+    # every agent's, but of the tuned Figure 3 protocols, which ship agent by agent as their
+    # long sweeps finish (REPRODUCTION.md lists what is left): at least one agent's
+    figures = [n for n in spec.builtin_names() if n.startswith("fig")]
+    assert set(figures) <= set(shipped_names())
+    for name in figures:
+        protocol = spec.load(name)
+        to_run = agents_to_run(protocol, shipped_labels(name))
+        assert len(to_run) < len(protocol.agents) if protocol.tune else not to_run, (name, to_run)
 
 
 FIGURES = sorted(
