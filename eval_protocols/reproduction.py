@@ -513,6 +513,10 @@ def tuning_line(reference: Reference, protocol) -> str:
     with the tuning runs shipped, it comes with its tuning score, and a point that is not the
     one the tuning runs choose is refused.
     """
+    sweep, window = reference.tuning, protocol.metrics.window
+    finals = (
+        final_by_run(sweep.frame, window) if sweep is not None else None
+    )  # once, not per agent
     chosen = []
     for label, axes in protocol.tune.grid.items():
         runs = [s["resolved_config"] for (a, _), s in reference.summaries.items() if a == label]
@@ -522,34 +526,29 @@ def tuning_line(reference: Reference, protocol) -> str:
             continue
         point = points.pop()
         text = ", ".join(f"{k}={v}" for k, v in point)
-        if reference.tuning is not None:
-            text += f" ({_tuning_score(reference.tuning, protocol, label, dict(point))})"
+        if finals is not None:
+            text += f" ({_tuning_score(finals, protocol, label, dict(point))})"
         chosen.append(f"`{label}` {text}")
     return f"{tuning.budget_line(protocol)} Chosen: {'; '.join(chosen)}.\n"
 
 
-def _tuning_score(runs: Reference, protocol, label: str, point: dict) -> str:
-    """The tuning score of ``label``'s chosen ``point``; ValueError if tuning chose another."""
-    sweep = protocol.tuning()
-    finals = final_by_run(runs.frame, protocol.metrics.window)
-    rule = tuning.RULES[protocol.tune.select]
-    scores = {
-        run.label: float(rule(finals[run.label]))
-        for run in sweep.runs()
-        if run.agent == label and run.label in finals
-    }
+def _tuning_score(finals: dict, protocol, label: str, point: dict) -> str:
+    """The tuning score of ``label``'s chosen ``point``; ValueError if tuning chose another.
+
+    ``finals``: the tuning runs' final windowed metrics by run label (``final_by_run``).
+    """
+    scores = tuning.point_scores(protocol, label, finals)
     best = tuning.choose(scores)
-    ran = next(r.label for r in sweep.runs() if r.agent == label and _at(r.config, point))
+    ran = next(
+        run.grid_point
+        for run in protocol.tuning().runs()
+        if run.agent == label and all(run.config[axis] == v for axis, v in point.items())
+    )
     if ran != best:
         raise ValueError(
-            f"{protocol.name}: {label}'s runs ran {ran.split('__')[1]}, but its tuning runs "
-            f"choose {best.split('__')[1]}"
+            f"{protocol.name}: {label}'s runs ran {ran}, but its tuning runs choose {best}"
         )
     return f"best of {len(scores)} tuning points: {scores[best]:.2f}"
-
-
-def _at(config: dict, point: dict) -> bool:
-    return all(config[axis] == value for axis, value in point.items())
 
 
 def reported_protocols(text: str) -> set[str]:

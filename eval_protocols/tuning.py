@@ -41,23 +41,20 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
     out of the result (its evaluation cannot run). Ties go to the first point in grid order.
     """
     tuning = protocol.tuning()
-    rule = RULES[protocol.tune.select]
     window = protocol.metrics.window
     scores_rows, selection, chosen = [], {}, {}
     for label in tuning.agents:
-        scores, points = {}, {}
+        finals, points = {}, {}
         for run in tuning.runs():
             if run.agent != label:
                 continue
-            finals = []
+            points[run.grid_point] = {k: run.config[k] for k in tuning.grid[label]}
             for seed in tuning.seeds:
                 path = run_dir(out, tuning, run) / f"seed-{seed}.csv"
                 if path.exists():
-                    finals.append(final_metric(path, window))
-                    scores_rows.append([label, run.grid_point, seed, finals[-1]])
-            if finals:
-                scores[run.grid_point] = float(rule(finals))
-                points[run.grid_point] = {k: run.config[k] for k in tuning.grid[label]}
+                    finals.setdefault(run.label, []).append(final_metric(path, window))
+                    scores_rows.append([label, run.grid_point, seed, finals[run.label][-1]])
+        scores = point_scores(protocol, label, finals)
         if not scores:
             continue
         best = choose(scores)
@@ -72,6 +69,21 @@ def select(protocol: Protocol, out: Path) -> dict[str, dict[str, Any]]:
     write_csv_atomic(folder / "scores.csv", ["agent", "grid_point", "seed", "final"], scores_rows)
     write_text_atomic(folder / "selection.json", json.dumps(selection, indent=2) + "\n")
     return chosen
+
+
+def point_scores(protocol: Protocol, label: str, finals) -> dict[str, float]:
+    """Each grid point of tuned agent ``label`` that has finished tuning runs, its score.
+
+    ``finals`` maps a tuning run's label to its runs' final windowed metrics; the score is the
+    protocol's rule over them (``RULES``). Keys are grid points (``rho=-1.0,sigma=0.1``), in
+    grid order.
+    """
+    rule = RULES[protocol.tune.select]
+    return {
+        run.grid_point: float(rule(finals[run.label]))
+        for run in protocol.tuning().runs()
+        if run.agent == label and len(finals.get(run.label, ())) > 0
+    }
 
 
 def choose(scores: dict[str, float]) -> str:
