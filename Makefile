@@ -55,14 +55,16 @@ bench: $(STAMP)
 	$(BIN)/python bench/envs.py
 	$(BIN)/python bench/agents.py
 
-# REPRODUCTION.md: reproduce reruns every protocol it reports and the bandit study (about 21
+# REPRODUCTION.md: reproduce reruns every protocol it reports and the bandit study (about 24
 # hours of 2 cores; its sections' cost lines give each) into results/, writes their reference
 # files into the package and recomputes the report's tables and figures; reproduce-check only
 # recomputes them from the shipped files.
 # the protocols REPRODUCTION.md reports
 REPRODUCED := fig2a-chain-n10 fig2b-chain-n50 fig2c-chain-n100 fig2d-visits-n128 \
   categorical-chain-n10 categorical-chain-n50 categorical-chain-n100 \
-  fig5-ge-hparams-sparse-cartpole fig3a-sparse-cartpole fig3a-tuned-sparse-cartpole fig3b-sparse-mountaincar fig3c-sparse-acrobot fig3c-tuned-sparse-acrobot fig3d-mountaincar-visits \
+  fig5-ge-hparams-sparse-cartpole fig3a-sparse-cartpole fig3a-tuned-sparse-cartpole \
+  fig3b-sparse-mountaincar fig3b-tuned-sparse-mountaincar \
+  fig3c-sparse-acrobot fig3c-tuned-sparse-acrobot fig3d-mountaincar-visits \
   ge-needs-sparse-mountaincar ge-needs-sparse-acrobot ge-needs-sparse-cartpole \
   ge-hidden-prior-sparse-acrobot \
   fig4a-invertedpendulum fig4b-inverteddoublependulum fig4c-sparse-invertedpendulum \

@@ -487,10 +487,11 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
     axes = list(protocol.grid[agent])
     values = [protocol.grid[agent][axis] for axis in axes]
     finals = final_by_run(reference.frame, protocol.metrics.window)
+    points = [run for run in protocol.runs() if run.agent == agent and run.label in finals]
+    digits = _grid_digits([finals[run.label] for run in points])
     cells = {
-        tuple(run.config[axis] for axis in axes): _mean_cell(finals[run.label], digits=1)
-        for run in protocol.runs()
-        if run.agent == agent and run.label in finals
+        tuple(run.config[axis] for axis in axes): _mean_cell(finals[run.label], digits)
+        for run in points
     }
     *rows, last = values if len(axes) > 1 else [*values, None]
     columns = last if len(axes) > 1 else [None]
@@ -504,6 +505,15 @@ def grid_table(reference: Reference, protocol, agent: str) -> str:
     runs = sorted({len(v) for k, v in finals.items() if k.startswith(f"{agent}__")}) or [0]
     seeds = f"{runs[0]}" if len(runs) == 1 else f"{runs[0]}-{runs[-1]}"
     return "\n".join(lines) + f"\n\n{seeds} seeds per grid point.\n"
+
+
+def _grid_digits(finals: list[np.ndarray]) -> int:
+    """Decimals of a grid's cells: one for lengths and returns, two for a smaller metric.
+
+    A goal rate's points (0.69 and 0.67) would all read 0.7 at one decimal.
+    """
+    largest = max((np.abs(values).max() for values in finals if len(values)), default=0.0)
+    return 1 if largest >= 10 else 2
 
 
 def tuning_line(reference: Reference, protocol) -> str:

@@ -107,14 +107,11 @@ def test_a_missing_reference_names_the_shipped_ones(built_in, capsys):
 
 
 def test_every_figure_of_the_paper_ships_reference_files():
-    # every agent's, but of the tuned Figure 3 protocols, which ship agent by agent as their
-    # long sweeps finish (REPRODUCTION.md lists what is left): at least one agent's
     figures = [n for n in spec.builtin_names() if n.startswith("fig")]
     assert set(figures) <= set(shipped_names())
+    # every agent's (and a tuned one's whole tuning sweep: the test of each shipped reference)
     for name in figures:
-        protocol = spec.load(name)
-        to_run = agents_to_run(protocol, shipped_labels(name))
-        assert len(to_run) < len(protocol.agents) if protocol.tune else not to_run, (name, to_run)
+        assert not agents_to_run(spec.load(name), shipped_labels(name)), name
 
 
 FIGURES = sorted(

@@ -467,12 +467,28 @@ def test_a_grid_table_of_three_axes_has_a_row_per_pair_of_the_first_two(write_pr
     lines = reproduction.grid_table(made_up_reference(frame, set()), protocol, "ge").splitlines()
     assert lines[0] == "| learning_rate, rho \\ resample | resample = 10 | resample = 20 |"
     assert [line.split(" [")[0] for line in lines[2:6]] == [
-        "| 0.001, -7 | 0.5",
-        "| 0.001, -4 | 2.5",
-        "| 0.0001, -7 | 4.5",
-        "| 0.0001, -4 | 6.5",
+        "| 0.001, -7 | 0.50",
+        "| 0.001, -4 | 2.50",
+        "| 0.0001, -7 | 4.50",
+        "| 0.0001, -4 | 6.50",
     ]
-    assert lines[2].split(" | ")[2].startswith("1.5 [")
+    assert lines[2].split(" | ")[2].startswith("1.50 [")
+
+
+def test_a_grid_of_a_goal_rate_shows_two_decimals_where_one_would_tie_its_points(write_protocol):
+    protocol = spec.load(
+        str(write_protocol(tiny_protocol(seeds=1, grid={"ge": {"rho": [-7.0, -4.0]}})))
+    )
+    runs = [run for run in protocol.runs() if run.agent == "ge"]
+    frame = pd.DataFrame(  # goal rates 0.69 and 0.67: "0.7" both at one decimal
+        [
+            {"agent": run.label, "seed": 0, "episode": e, "metric": rate}
+            for run, rate in zip(runs, (0.69, 0.67), strict=True)
+            for e in range(protocol.metrics.window)
+        ]
+    )
+    lines = reproduction.grid_table(made_up_reference(frame, set()), protocol, "ge").splitlines()
+    assert [line.split(" [")[0] for line in lines[2:4]] == ["| -7 | 0.69", "| -4 | 0.67"]
 
 
 def test_a_protocol_changed_without_new_reference_files_is_refused(written, monkeypatch):

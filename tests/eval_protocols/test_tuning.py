@@ -107,18 +107,18 @@ def test_a_tuned_protocols_reference_holds_its_tuning_runs_their_scores_and_cost
     reference = load_reference(str(tmp_path / "tuned-chain"))
     assert reference.labels == ["dqn", "ge"] and reference.tuning.labels == sorted(sweep)
     selection = json.loads((folder / "tuning" / "selection.json").read_text())
-    lines = reproduction.grid_table(reference, protocol, "ge").splitlines()
+    lines = reproduction.grid_table(reference, protocol, "ge").splitlines()  # chain returns < 10
     assert lines[:2] == ["| rho \\ sigma | sigma = 0.1 | sigma = 0.01 |", "|---|---|---|"]
     assert (
         lines[2]
         .split(" | ")[1]
-        .startswith(f"{selection['ge']['scores']['rho=-7.0,sigma=0.1']:.1f} [")
+        .startswith(f"{selection['ge']['scores']['rho=-7.0,sigma=0.1']:.2f} [")
     )
     assert lines[-1] == "2 seeds per grid point."
     lines = reproduction.grid_table(reference, protocol, "dqn").splitlines()
     assert lines[0] == "| epsilon | final metric |"
     assert (
-        lines[3].split(" | ")[1].startswith(f"{selection['dqn']['scores']['epsilon=0.5']:.1f} [")
+        lines[3].split(" | ")[1].startswith(f"{selection['dqn']['scores']['epsilon=0.5']:.2f} [")
     )
     walls = {
         tuple(s["lockstep_batch"]): s["wall_s"]
