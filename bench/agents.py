@@ -185,8 +185,8 @@ def main() -> None:
                     f"{step * 1e3:7.3f}  {floor * 1e3:8.3f}  {floor / step:10.2f}"
                 )
     print(
-        "\ngoals: 8 seeds: ge >= 5x SB3 at efficiency >= 0.6, dqn >= 12x at >= 0.5; "
-        "1 seed: dqn >= 2.5x, ge >= 1.2x"
+        "\ngoals: 8 seeds: ge >= 5x SB3 at efficiency >= 0.6, dqn >= 12x, "
+        "bdqn efficiency >= 0.5; 1 seed: dqn >= 3x, ge >= 2x"
     )
 
 

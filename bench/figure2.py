@@ -2,10 +2,11 @@
 
     python -m bench.figure2 [--jobs K] [--out DIR] [--scale quick]
 
-Runs fig2a-chain-n10, fig2b-chain-n50, fig2c-chain-n100 and fig2d-visits-n128 (full scale: about
-20 minutes on 2 cores) on one pool of ``--jobs`` workers (default: the cores), longest expected
-job first, into an empty ``--out`` folder (default: a temporary one). It then reads each run's
-summary JSON and sums the job times (one per lockstep batch, whose seeds share a ``wall_s``).
+Runs fig2a-chain-n10, fig2b-chain-n50, fig2c-chain-n100 and fig2d-visits-n128 (full scale, 20
+seeds each: about 3 hours on 2 cores, as their shipped cost lines sum to 6 core-hours) on one
+pool of ``--jobs`` workers (default: the cores), longest expected job first, into an empty
+``--out`` folder (default: a temporary one). It then reads each run's summary JSON and sums
+the job times (one per lockstep batch, whose seeds share a ``wall_s``).
 
 Balance = sum of job times / (workers x wall): 1.0 when no worker ever waits. For comparison it
 replays the measured job times, longest first, through two schedules: one protocol after another
