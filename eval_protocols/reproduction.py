@@ -523,10 +523,8 @@ def tuning_line(reference: Reference, protocol) -> str:
     with the tuning runs shipped, it comes with its tuning score, and a point that is not the
     one the tuning runs choose is refused.
     """
-    sweep, window = reference.tuning, protocol.metrics.window
-    finals = (
-        final_by_run(sweep.frame, window) if sweep is not None else None
-    )  # once, not per agent
+    sweep = reference.tuning  # its finals read once, not once per agent
+    finals = None if sweep is None else final_by_run(sweep.frame, protocol.metrics.window)
     chosen = []
     for label, axes in protocol.tune.grid.items():
         runs = [s["resolved_config"] for (a, _), s in reference.summaries.items() if a == label]
