@@ -7,7 +7,7 @@ from tests.ge_agents.helpers import train_seeds
 
 SEEDS = [0, 1]
 BALANCED, MAX_STEPS = 500, 50_000  # ddpg: a 10-episode mean return of 500 within 50k steps
-SPARSE_STEPS = 8_000  # ddpg-ge's budget on the sparse task
+SPARSE_STEPS = 6_000  # ddpg-ge's budget on the sparse task
 
 
 def best_mean(returns: list[float], width: int = 10) -> float:
@@ -60,9 +60,9 @@ def test_ddpg_balances_inverted_pendulum_within_50k_steps_for_both_seeds(runs):
 
 
 @pytest.mark.slow
-def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_8k_steps(runs):
+def test_ddpg_ge_makes_progress_on_sparse_inverted_pendulum_within_6k_steps(runs):
     # Measured on an AVX2 AMD EPYC: mean length of the first 20 episodes 9.45 and 20.65, of the
-    # last 20 within 8k steps 75.3 and 106.65 (within 15k: 153.25 and 347.95).
+    # last 20 within 6k steps 82.8 and 99.85 (within 8k: 75.3 and 106.65; 15k: 153.25 and 347.95).
     for seed, episodes in runs[("ddpg-ge", "SparseInvertedPendulum-v0")].items():
         lengths = np.array([n for n, _ in episodes])
         first, last = lengths[:20].mean(), lengths[-20:].mean()

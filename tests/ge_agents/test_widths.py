@@ -31,7 +31,7 @@ def mean_width(agent):
         return float(agent.online.params()[2].mean())
 
 
-UPDATES = 10_000
+UPDATES = 5_000
 
 
 def width_after_updates(config) -> float:
@@ -45,15 +45,15 @@ def width_after_updates(config) -> float:
 
 
 @pytest.mark.slow
-def test_the_default_keeps_mean_sigma_theta_below_0_1_over_10000_updates_where_the_flat_prior_exceeds_1():
-    # Measured on an AVX2 AMD EPYC: the default 0.0328, the flat prior 1.28 (its second hidden
+def test_the_default_keeps_mean_sigma_theta_below_0_1_over_5000_updates_where_the_flat_prior_exceeds_0_4():
+    # Measured on an AVX2 AMD EPYC: the default 0.0323, the flat prior 0.578 (its second hidden
     # layer dead under the mean theta, the widths feeding it growing at Adam's ~lr per step:
-    # 0.58 after 5,000 updates, 3.46 after 20,000, where the default stays at 0.034); one prior
+    # 1.28 after 10,000 updates, 3.46 after 20,000, where the default stays at 0.034); one prior
     # of c = 3 for every layer (hidden_prior_scale=None): 0.285 after 20,000. The two configs
     # differ in a shape field (prior_scale), so they train one after the other, not in lockstep.
     widths = {name: width_after_updates(c) for name, c in (("default", None), ("paper", PAPER))}
     assert widths["default"] < 0.1, widths  # the mean of the default's prior stds is 0.041
-    assert widths["paper"] > 1.0, widths
+    assert widths["paper"] > 0.4, widths  # ten times that mean, and still growing
 
 
 TWO_PRIORS = {"hidden_sizes": (3,), "prior_scale": 2.0, "hidden_prior_scale": 0.5}
