@@ -6,10 +6,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo envs test lint docs bench reproduce reproduce-check clean
 
+# --no-compile: Python compiles a module when it is first imported, so the install need not
+# compile every module of torch and Ray (on 2 cores that took 40 of the install's 70 s).
+PIP_INSTALL := $(BIN)/python -m pip install --quiet --no-compile -c constraints.txt
+
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	$(PIP_INSTALL) -e '.[test]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -43,7 +47,7 @@ test: lint docs
 # signature lacks, fails the build.
 DOCS_STAMP := $(VENV)/.docs-installed
 $(DOCS_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[docs]'
+	$(PIP_INSTALL) -e '.[docs]'
 	touch $(DOCS_STAMP)
 
 # No --quiet: it hides the warnings from --strict too, and a broken reference then passes.
@@ -51,7 +55,7 @@ docs: $(DOCS_STAMP)
 	$(BIN)/mkdocs build --strict
 
 bench: $(STAMP)
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
+	$(PIP_INSTALL) -e '.[bench]'
 	$(BIN)/python bench/envs.py
 	$(BIN)/python bench/agents.py
 
