@@ -6,14 +6,18 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo envs test lint docs bench reproduce reproduce-check clean
 
-# --no-compile: Python compiles a module when it is first imported, so the install need not
-# compile every module of torch and Ray (measured here: a fresh set-up in 35 s instead of 75 s).
+# pip compiles the installed modules one by one; compileall does it on both cores (a fresh set-up
+# in 55 s instead of 75 s here). The compiled files matter where PYTHONDONTWRITEBYTECODE is set:
+# without them every worker process compiles torch again when it imports it. A few of torch's
+# files are not Python 3.11 and fail to compile; pip passes over them too, hence the `|| true`.
 PIP_INSTALL := $(BIN)/python -m pip install --quiet --no-compile -c constraints.txt
+COMPILE := $(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(PIP_INSTALL) -e '.[test]'
+	$(PIP_INSTALL) -e '.[test,docs]'
+	$(COMPILE)
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -44,14 +48,9 @@ test: lint docs
 
 # The documentation site (docs/, mkdocs.yml) with the API reference from the docstrings, into
 # site/. --strict: a broken link or cross-reference, or a docstring naming an argument the
-# signature lacks, fails the build.
-DOCS_STAMP := $(VENV)/.docs-installed
-$(DOCS_STAMP): $(STAMP)
-	$(PIP_INSTALL) -e '.[docs]'
-	touch $(DOCS_STAMP)
-
-# No --quiet: it hides the warnings from --strict too, and a broken reference then passes.
-docs: $(DOCS_STAMP)
+# signature lacks, fails the build. No --quiet: it hides the warnings from --strict too, and a
+# broken reference then passes.
+docs: $(STAMP)
 	$(BIN)/mkdocs build --strict
 
 bench: $(STAMP)
