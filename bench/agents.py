@@ -1,22 +1,26 @@
-"""Agent throughput against Stable-Baselines3's DQN and against each step's floor, in one process.
+"""Agent throughput against Stable-Baselines3 and against each step's floor, in one process.
 
     pip install -c constraints.txt -e '.[bench]'
-    python bench/agents.py [--steps N] [--algorithms dqn ge] [--seeds 1 8] [--tasks CartPole-v1]
+    python bench/agents.py [--steps N] [--algorithms dqn ge ddpg] [--seeds 1 8] [--tasks ...]
 
-Every agent uses the same 2 x 100 ReLU MLP, batch 64, one gradient step per env step, Adam at
-1e-3, target copy every 100 steps, and trains on ChainMDP-v0 (n=50) and CartPole-v1. Ours run
-with 1, 8 and 16 seeds in lockstep. Timing starts after ``learning_starts`` = 500 steps, so
-every measured step includes a gradient step. One torch thread, denormals flushed.
+Every agent uses 2 x 100 ReLU MLPs, batch 64, one gradient step per env step, Adam at 1e-3 and
+a buffer of 100k transitions. The value learners train on ChainMDP-v0 (n=50) and CartPole-v1
+against SB3's DQN (target copy every 100 steps); the ``ddpg`` family trains on
+InvertedPendulum-v5 against SB3's DDPG (tau 0.005, Gaussian action noise of std 0.1 for
+``ddpg``). Ours run with 1, 8 and 16 seeds in lockstep. Timing starts 100 steps after
+``learning_starts`` = 500, so every measured step includes a gradient step. One torch thread,
+denormals flushed.
 
 The floor of a configuration is what one of its lockstep steps cannot avoid, timed here on its
 own shapes: its bare batched matrix products (online and target forward, dW and dx per layer;
 twice as many for GE's and the factorized layers, whose variance or noise path is a second
 product; once for NoisyNet's independent layer, which draws its weights and multiplies once;
-only the blocks of Bootstrapped DQN's block-diagonal output layer) plus its standard normals
+only the blocks of Bootstrapped DQN's block-diagonal output layer; for the ``ddpg`` family also
+the actor's and the actor's pass back through one sampled critic) plus its standard normals
 (one per-seed draw into a reused buffer). Efficiency = floor / step time.
 
-Goals: with 8 seeds, ``ge`` >= 5x SB3 DQN's env-steps/s at efficiency >= 0.6 and ``dqn`` >= 12x
-at efficiency >= 0.5; with one seed, ``dqn`` >= 2.5x SB3 and ``ge`` >= 1.2x.
+Goals: with 8 seeds, ``ge`` >= 5x SB3 DQN's env-steps/s at efficiency >= 0.6, ``dqn`` >= 12x,
+``bdqn`` at efficiency >= 0.5; with one seed, ``dqn`` >= 3x SB3 and ``ge`` >= 2x.
 """
 
 from __future__ import annotations
@@ -35,9 +39,14 @@ from ge_agents.training import train_lockstep
 WARMUP = 500
 BATCH = 64
 TASKS = {"ChainMDP-v0": {"n": 50}, "CartPole-v1": {}}
+"""The value learners' tasks; the ``ddpg`` family's is ``ACTOR_CRITIC_TASK``."""
+ACTOR_CRITIC_TASK = "InvertedPendulum-v5"
 VARIANTS = {"noisynet-factorized": ("noisynet", {"noise": "factorized"})}
 """Benchmarked configurations besides the value learners of ``ge_agents.ALGORITHMS``."""
-DEFAULT_ALGORITHMS = ["dqn", "noisynet", "ge", "bdqn", "c51", "ge-categorical"]
+DEFAULT_ALGORITHMS = [
+    *("dqn", "noisynet", "ge", "bdqn", "c51", "ge-categorical"),
+    *("ddpg", "ddpg-noisynet", "ddpg-ge"),
+]
 
 
 def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
@@ -54,6 +63,35 @@ def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
         train_freq=1,
         gradient_steps=1,
         target_update_interval=100,
+        policy_kwargs={"net_arch": [100, 100]},
+        device="cpu",
+        seed=0,
+    )
+    model.learn(WARMUP + 100)
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - start)
+
+
+def sb3_ddpg_rate(env_id: str, steps: int) -> float:
+    """Env-steps/s of SB3's DDPG with the shared settings, after its warm-up."""
+    import numpy as np
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = gym.make(env_id)
+    noise = NormalActionNoise(np.zeros(env.action_space.shape), 0.1 * env.action_space.high)
+    model = DDPG(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=100_000,
+        learning_starts=WARMUP,
+        batch_size=BATCH,
+        tau=0.005,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=noise,
         policy_kwargs={"net_arch": [100, 100]},
         device="cpu",
         seed=0,
@@ -131,20 +169,39 @@ def layer_floor(seeds: int, layer, first: bool) -> float:
 
 
 def product_floor(agent) -> float:
-    """Seconds of one step's bare batched products on the agent's layer shapes."""
-    layers = agent.online.layers
-    return sum(layer_floor(agent.num_seeds, layer, i == 0) for i, layer in enumerate(layers))
+    """Seconds of one step's bare batched products on the agent's layer shapes.
+
+    An actor-critic step adds its actor's products and, for the actor's gradient, one pass
+    forward and back through a sampled critic (plain weights: one product path each way).
+    """
+    seeds, critic = agent.num_seeds, agent.online.layers
+    total = sum(layer_floor(seeds, layer, i == 0) for i, layer in enumerate(critic))
+    if hasattr(agent, "actor"):
+        actor = agent.actor.layers
+        total += sum(layer_floor(seeds, layer, i == 0) for i, layer in enumerate(actor))
+        total += sum(held_pass(seeds, layer.in_features, layer.out_features) for layer in critic)
+    return total
+
+
+def held_pass(seeds: int, n_in: int, n_out: int) -> float:
+    """Seconds of one plain layer's products forward and back to its input (x W, dout W^T)."""
+    x, w = torch.randn(seeds, BATCH, n_in), torch.randn(seeds, n_in, n_out)
+    g = torch.randn(seeds, BATCH, n_out)
+    return best_time(lambda: torch.bmm(x, w)) + best_time(lambda: torch.bmm(g, w.transpose(1, 2)))
 
 
 def normal_floor(agent) -> float:
     """Seconds of one step's standard normals: the gradient step's and acting's, per seed."""
     per_seed = agent.online.noise_size(BATCH) + agent.target.noise_size(BATCH)
     per_seed += BATCH * agent.num_heads if agent.returns.noisy else 0
+    widths = agent.online.params()[2].shape[-1]  # the critic's or network's Gaussian weights
     hold = agent.config.resample
-    if hold == "step":
+    if hasattr(agent, "actor"):  # acts with pi(s); one sampled critic per actor step
+        per_seed += widths
+    elif hold == "step":
         per_seed += agent.online.noise_size(1)
     elif isinstance(hold, int):  # a held theta: one normal per Gaussian weight, once per hold
-        per_seed += agent.online.params()[2].shape[-1] // hold
+        per_seed += widths // hold
     if per_seed == 0:
         return 0.0
     buffer = torch.empty(agent.num_seeds, per_seed)
@@ -157,33 +214,47 @@ def normal_floor(agent) -> float:
     return best_time(draw)
 
 
+def print_rows(names, env_id: str, kwargs: dict, peer: float, args) -> None:
+    """One row per agent and seed count: env-steps/s, x ``peer``, step and floor, efficiency."""
+    print("  ours                    env-steps/s  x SB3   step ms  floor ms  efficiency")
+    for name in names:
+        for seeds in args.seeds:
+            agent, envs = make_our_agent(name, env_id, kwargs, seeds)
+            rate = our_rate(agent, envs, max(args.steps, 100 * seeds))
+            floor = product_floor(agent) + normal_floor(agent)
+            step = seeds / rate
+            print(
+                f"  {name:19} x{seeds:<3} {rate:10,.0f}  {rate / peer:6.2f}  "
+                f"{step * 1e3:7.3f}  {floor * 1e3:8.3f}  {floor / step:10.2f}"
+            )
+
+
 def main() -> None:
-    """Measure every agent on every task and print rates, ratios to SB3 and efficiencies."""
+    """Measure every agent on its tasks and print rates, ratios to SB3 and efficiencies."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="measured env steps per run")
-    choices = [n for n, a in ALGORITHMS.items() if not a.actor_critic] + list(VARIANTS)
+    choices = list(ALGORITHMS) + list(VARIANTS)
     parser.add_argument("--algorithms", nargs="+", default=DEFAULT_ALGORITHMS, choices=choices)
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 8, 16])
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
+    parser.add_argument(
+        "--tasks", nargs="+", default=list(TASKS), help="the value learners' tasks"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
-    for env_id in args.tasks:
+    is_actor_critic = {n: ALGORITHMS[VARIANTS.get(n, (n,))[0]].actor_critic for n in choices}
+    value = [n for n in args.algorithms if not is_actor_critic[n]]
+    actor_critic = [n for n in args.algorithms if is_actor_critic[n]]
+    for env_id in args.tasks if value else []:
         kwargs = TASKS.get(env_id, {})
         sb3 = sb3_dqn_rate(env_id, kwargs, args.steps)
         print(f"\n{env_id} {kwargs or ''}: SB3 DQN {sb3:,.0f} env-steps/s")
-        print("  ours                    env-steps/s  x SB3   step ms  floor ms  efficiency")
-        for name in args.algorithms:
-            for seeds in args.seeds:
-                agent, envs = make_our_agent(name, env_id, kwargs, seeds)
-                rate = our_rate(agent, envs, max(args.steps, 100 * seeds))
-                floor = product_floor(agent) + normal_floor(agent)
-                step = seeds / rate
-                print(
-                    f"  {name:19} x{seeds:<3} {rate:10,.0f}  {rate / sb3:6.2f}  "
-                    f"{step * 1e3:7.3f}  {floor * 1e3:8.3f}  {floor / step:10.2f}"
-                )
+        print_rows(value, env_id, kwargs, sb3, args)
+    if actor_critic:
+        sb3 = sb3_ddpg_rate(ACTOR_CRITIC_TASK, args.steps)
+        print(f"\n{ACTOR_CRITIC_TASK}: SB3 DDPG {sb3:,.0f} env-steps/s")
+        print_rows(actor_critic, ACTOR_CRITIC_TASK, {}, sb3, args)
     print(
         "\ngoals: 8 seeds: ge >= 5x SB3 at efficiency >= 0.6, dqn >= 12x, "
         "bdqn efficiency >= 0.5; 1 seed: dqn >= 3x, ge >= 2x"

@@ -98,7 +98,7 @@ class Algorithm:
     step_cost: float
     """Relative cost of one lockstep env step with its gradient step, ``dqn`` = 1: the runner
     orders jobs by it (measured with ``bench/agents.py``'s rates, 5 seeds on ChainMDP-v0 n=50;
-    the ddpg family with ``bench/ddpg.py``)."""
+    the ddpg family's on InvertedPendulum-v5)."""
     colour: str
     """Its colour in every figure (a matplotlib colour)."""
     acting: type[Acting]
