@@ -49,57 +49,43 @@ DEFAULT_ALGORITHMS = [
 ]
 
 
-def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
-    """Env-steps/s of SB3's DQN with the shared settings, after its warm-up."""
-    from stable_baselines3 import DQN
+def sb3_rate(name: str, env: gym.Env, steps: int, **settings) -> float:
+    """Env-steps/s of SB3's ``name`` (DQN, DDPG): the shared settings, then ``settings``."""
+    import stable_baselines3
 
-    model = DQN(
-        "MlpPolicy",
-        gym.make(env_id, **kwargs),
-        learning_rate=1e-3,
-        buffer_size=100_000,
-        learning_starts=WARMUP,
-        batch_size=BATCH,
-        train_freq=1,
-        gradient_steps=1,
-        target_update_interval=100,
-        policy_kwargs={"net_arch": [100, 100]},
-        device="cpu",
-        seed=0,
-    )
-    model.learn(WARMUP + 100)
-    start = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - start)
-
-
-def sb3_ddpg_rate(env_id: str, steps: int) -> float:
-    """Env-steps/s of SB3's DDPG with the shared settings, after its warm-up."""
-    import numpy as np
-    from stable_baselines3 import DDPG
-    from stable_baselines3.common.noise import NormalActionNoise
-
-    env = gym.make(env_id)
-    noise = NormalActionNoise(np.zeros(env.action_space.shape), 0.1 * env.action_space.high)
-    model = DDPG(
+    model = getattr(stable_baselines3, name)(
         "MlpPolicy",
         env,
         learning_rate=1e-3,
         buffer_size=100_000,
         learning_starts=WARMUP,
         batch_size=BATCH,
-        tau=0.005,
         train_freq=1,
         gradient_steps=1,
-        action_noise=noise,
         policy_kwargs={"net_arch": [100, 100]},
         device="cpu",
         seed=0,
+        **settings,
     )
     model.learn(WARMUP + 100)
     start = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     return steps / (time.perf_counter() - start)
+
+
+def sb3_dqn_rate(env_id: str, kwargs: dict, steps: int) -> float:
+    """SB3's DQN, its target copied every 100 steps."""
+    return sb3_rate("DQN", gym.make(env_id, **kwargs), steps, target_update_interval=100)
+
+
+def sb3_ddpg_rate(env_id: str, steps: int) -> float:
+    """SB3's DDPG, tau 0.005, Gaussian action noise of std 0.1 of the action bound."""
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = gym.make(env_id)
+    noise = NormalActionNoise(np.zeros(env.action_space.shape), 0.1 * env.action_space.high)
+    return sb3_rate("DDPG", env, steps, tau=0.005, action_noise=noise)
 
 
 def make_our_agent(name: str, env_id: str, kwargs: dict, seeds: int):

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import torch
 
+from bench.agents import best_time
+
 SOURCE = r"""
 #include <ATen/cpu/vec/vec.h>
 #include <algorithm>
@@ -62,16 +64,6 @@ def fused(library: ctypes.CDLL, x: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def best_seconds(fn, rounds: int = 5, calls: int = 200) -> float:
-    best = float("inf")
-    for _ in range(rounds):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / calls)
-    return best
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[7, 100, 1000, 20_403, 80_000])
@@ -93,8 +85,8 @@ def main() -> None:
         print("  size  torch us  fused us  ratio")
         for n in args.sizes:
             x = torch.randn(n, generator=generator)
-            ours = best_seconds(lambda x=x: fused(library, x))
-            theirs = best_seconds(lambda x=x: torch.log1p(torch.exp(x)))
+            ours = best_time(lambda x=x: fused(library, x), calls=200)
+            theirs = best_time(lambda x=x: torch.log1p(torch.exp(x)), calls=200)
             print(f"  {n:6}  {theirs * 1e6:8.1f}  {ours * 1e6:8.1f}  {theirs / ours:5.2f}")
 
 
