@@ -42,15 +42,15 @@ def process_pools_in_tests_marked_pool(request, monkeypatch):
             monkeypatch.setattr(module, name, pool)
 
 
-LONGEST_FILES = (  # seconds per file, measured on 2 cores (one per xdist worker), longest first
-    "tests/eval_protocols/test_demo.py",  # 230
-    "tests/ge_agents/test_actor_critic_learning.py",  # 135
-    "tests/ge_agents/test_sparse_acrobot.py",  # 127
-    "tests/ge_agents/test_reproducibility.py",  # 110
-    "tests/ge_agents/test_sparse_mountaincar.py",  # 88
-    "tests/ge_agents/test_widths.py",  # 56
-    "tests/ge_agents/test_bandit_posterior.py",  # 33
-    "tests/ge_agents/test_learning.py",  # 33
+LONGEST_FILES = (  # seconds per file under make test on a quiet 2-core machine, longest first
+    "tests/eval_protocols/test_demo.py",  # 130
+    "tests/ge_agents/test_reproducibility.py",  # 88
+    "tests/ge_agents/test_sparse_acrobot.py",  # 80
+    "tests/ge_agents/test_actor_critic_learning.py",  # 77
+    "tests/ge_agents/test_sparse_mountaincar.py",  # 48
+    "tests/ge_agents/test_learning.py",  # 23
+    "tests/ge_agents/test_bandit_posterior.py",  # 20
+    "tests/ge_agents/test_widths.py",  # 20
 )
 
 
