@@ -6,11 +6,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo envs test lint docs bench reproduce reproduce-check clean
 
-# pip compiles the installed modules one by one; compileall does it on both cores (a fresh set-up
-# in about 50 s instead of 75 s here). The compiled files matter where PYTHONDONTWRITEBYTECODE is set:
-# without them every worker process compiles torch again when it imports it. A few of torch's
-# files are not Python 3.11 and fail to compile; pip passes over them too, hence the `|| true`.
-# The packages' own test folders (a fifth of the files) are left out: nothing here imports them.
+# pip compiles the installed modules one by one; compileall does it on both cores (a fresh
+# set-up in about 50 s instead of 75 s here). The compiled files matter where
+# PYTHONDONTWRITEBYTECODE is set: without them every worker process compiles torch again when it
+# imports it. A few of torch's files are not Python 3.11 and fail to compile; pip passes over
+# them too, hence the `|| true`. The packages' own test folders (a fifth of the files) are left
+# out: nothing here imports them.
 PIP_INSTALL := $(BIN)/python -m pip install --quiet --no-compile -c constraints.txt
 COMPILE := $(BIN)/python -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib > /dev/null || true
 
