@@ -88,9 +88,14 @@ def sb3_ddpg_rate(env_id: str, steps: int) -> float:
     return sb3_rate("DDPG", env, steps, tau=0.005, action_noise=noise)
 
 
+def algorithm_and_config(name: str) -> tuple[str, dict]:
+    """The algorithm and config of ``name``: an algorithm at its defaults or a ``VARIANTS`` key."""
+    return VARIANTS.get(name, (name, {}))
+
+
 def make_our_agent(name: str, env_id: str, kwargs: dict, seeds: int):
     """Our agent ``name`` (an algorithm, or a key of ``VARIANTS``) and one env per seed."""
-    algorithm, config = VARIANTS.get(name, (name, {}))
+    algorithm, config = algorithm_and_config(name)
     envs = [gym.make(env_id, **kwargs) for _ in range(seeds)]
     config = {**config, "learning_starts": WARMUP, "buffer_size": 100_000, "batch_size": BATCH}
     agent = make_agent(
@@ -162,7 +167,7 @@ def product_floor(agent) -> float:
     """
     seeds, critic = agent.num_seeds, agent.online.layers
     total = sum(layer_floor(seeds, layer, i == 0) for i, layer in enumerate(critic))
-    if hasattr(agent, "actor"):
+    if agent.acting.continuous:
         actor = agent.actor.layers
         total += sum(layer_floor(seeds, layer, i == 0) for i, layer in enumerate(actor))
         total += sum(held_pass(seeds, layer.in_features, layer.out_features) for layer in critic)
@@ -182,7 +187,7 @@ def normal_floor(agent) -> float:
     per_seed += BATCH * agent.num_heads if agent.returns.noisy else 0
     widths = agent.online.params()[2].shape[-1]  # the critic's or network's Gaussian weights
     hold = agent.config.resample
-    if hasattr(agent, "actor"):  # acts with pi(s); one sampled critic per actor step
+    if agent.acting.continuous:  # acts with pi(s); one sampled critic per actor step
         per_seed += widths
     elif hold == "step":
         per_seed += agent.online.noise_size(1)
@@ -229,14 +234,16 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
-    is_actor_critic = {n: ALGORITHMS[VARIANTS.get(n, (n,))[0]].actor_critic for n in choices}
-    value = [n for n in args.algorithms if not is_actor_critic[n]]
-    actor_critic = [n for n in args.algorithms if is_actor_critic[n]]
-    for env_id in args.tasks if value else []:
-        kwargs = TASKS.get(env_id, {})
-        sb3 = sb3_dqn_rate(env_id, kwargs, args.steps)
-        print(f"\n{env_id} {kwargs or ''}: SB3 DQN {sb3:,.0f} env-steps/s")
-        print_rows(value, env_id, kwargs, sb3, args)
+    actor_critic = [
+        n for n in args.algorithms if ALGORITHMS[algorithm_and_config(n)[0]].actor_critic
+    ]
+    value = [n for n in args.algorithms if n not in actor_critic]
+    if value:
+        for env_id in args.tasks:
+            kwargs = TASKS.get(env_id, {})
+            sb3 = sb3_dqn_rate(env_id, kwargs, args.steps)
+            print(f"\n{env_id} {kwargs or ''}: SB3 DQN {sb3:,.0f} env-steps/s")
+            print_rows(value, env_id, kwargs, sb3, args)
     if actor_critic:
         sb3 = sb3_ddpg_rate(ACTOR_CRITIC_TASK, args.steps)
         print(f"\n{ACTOR_CRITIC_TASK}: SB3 DDPG {sb3:,.0f} env-steps/s")
