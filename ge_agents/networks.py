@@ -35,7 +35,15 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from ge_agents.posteriors import DiracLinear, GroupedLinear, Noise, Params, normal_rows_
+from ge_agents import fused
+from ge_agents.posteriors import (
+    DiracLinear,
+    GaussianLinear,
+    GroupedLinear,
+    Noise,
+    Params,
+    normal_rows_,
+)
 
 ROW_ALIGNMENT = 64
 MIN_OUTPUT_WIDTH = 2
@@ -95,6 +103,8 @@ class QNetwork(nn.Module):
         self.scale_transform_derivative = layer.scale_transform_derivative
         self.reads_variance = layer.reads_variance
         self.entropy_of, self.entropy_gradient_of = layer.entropy, layer.entropy_gradient
+        self.fused_widths = issubclass(layer, GaussianLinear)
+        """GE's widths: the KL term and the map to rho, over all of phi, in ``ge_agents.fused``."""
         self.num_outputs = num_heads * num_actions
         sizes = [obs_dim, *hidden_sizes, max(self.num_outputs, MIN_OUTPUT_WIDTH)]
         if num_heads > 1 and head_hidden_layer and hidden_sizes:
@@ -193,9 +203,9 @@ class QNetwork(nn.Module):
             cache = self._cache = self._new_cache()
         if cache.version != phi._version:
             if self.scale_transform is not None:
-                self.scale_transform(cache.raw.scale_block, out=cache.sigma.scale_block)
-            if cache.variance is not None:
-                torch.square(cache.sigma.scale_block, out=cache.variance.scale_block)
+                variance = None if cache.variance is None else cache.variance.scale_block
+                raw, sigma = cache.raw.scale_block, cache.sigma.scale_block
+                self.scale_transform(raw, out=sigma, square=variance)
             cache.version = phi._version
         return cache.params
 
@@ -291,11 +301,14 @@ class QNetwork(nn.Module):
         + const pulls every width towards its prior s, so the objective has a finite optimum.
         """
         scale, loc = params[2], params[3]
-        entropy = self.entropy_of(scale)
-        if self.prior_precision is None:
-            return entropy
-        second_moment = loc.square() + scale.square()
-        return entropy - 0.5 * (second_moment * self.prior_precision).sum(dim=1)
+        if self.fused_widths:  # log sigma and the prior's summands in one pass
+            log_scale, moments = fused.neg_kl_terms(scale, loc, self.prior_precision)
+            entropy = GaussianLinear.entropy_of_logs(log_scale)
+        else:
+            entropy, moments = self.entropy_of(scale), None
+            if self.prior_precision is not None:
+                moments = (loc.square() + scale.square()) * self.prior_precision
+        return entropy if moments is None else entropy - 0.5 * moments.sum(dim=1)
 
     def add_neg_kl_gradient(self, params, weight: torch.Tensor, grad: SplitPhi) -> None:
         """Add ``weight`` (one per seed, (S,) or (1,)) times d neg_kl / d(mu, sigma) to grad.
@@ -342,6 +355,12 @@ class QNetwork(nn.Module):
             )
             if i > 0:  # through the ReLU, as its autograd backward does: 0 where it output 0
                 dout = torch.ops.aten.threshold_backward(dx, tape[i - 1][1], 0.0)
+        if self.fused_widths:  # the KL term's gradient and d sigma / d rho in one pass
+            scale, loc, rho = params[2], params[3], self._cache.raw.scale_block
+            fused.kl_gradient(
+                grad.loc_block, grad.scale_block, scale, loc, rho, self.prior_precision, d_neg_kl
+            )
+            return
         if d_neg_kl is not None:  # (S,) or (1,): the KL term's weight per seed
             self.add_neg_kl_gradient(params, d_neg_kl, grad)
         if self.scale_transform_derivative is not None:  # d sigma / d rho

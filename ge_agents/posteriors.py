@@ -52,7 +52,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-SOFTPLUS_THRESHOLD = 20.0  # torch's: above it softplus(rho) rounds to rho in float32
+from ge_agents import fused
+from ge_agents.fused import SOFTPLUS_THRESHOLD
+
 FACTORIZED_SIGMA0 = 0.5  # Fortunato et al. (2018), Section 3.1
 LOG_2PI_E = math.log(2 * math.pi * math.e)
 Params = dict[str, torch.Tensor]
@@ -67,17 +69,20 @@ class Noise(enum.Enum):
     HELD = "held"
 
 
-def softplus(rho: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+def softplus(
+    rho: torch.Tensor, out: torch.Tensor | None = None, square: torch.Tensor | None = None
+) -> torch.Tensor:
     """Return sigma = log(1 + exp(rho)), and rho itself above 20, as ``F.softplus`` does.
 
     Without ``out`` it is ``F.softplus`` (autograd). With ``out`` (no autograd) it writes
     max(log1p(exp(min(rho, 20))), rho) there, the same function (softplus(rho) > rho), in
-    about half the time of ``F.softplus`` here; the two may differ in the last bit.
+    about half the time of ``F.softplus`` here (the two may differ in the last bit), and sigma^2
+    into ``square`` if given: one pass of ``ge_agents.fused`` where it runs.
     """
     if out is None:
         return F.softplus(rho)
-    torch.clamp(rho, max=SOFTPLUS_THRESHOLD, out=out)
-    return torch.maximum(out.exp_().log1p_(), rho, out=out)
+    fused.softplus(rho, out, square)
+    return out
 
 
 def normal_rows_(out: torch.Tensor, generators: Sequence[torch.Generator]) -> torch.Tensor:
@@ -138,7 +143,8 @@ class DiracLinear(nn.Module):
     """q(theta) = delta(theta - phi): a plain linear layer (DQN, Bootstrapped DQN)."""
 
     scale_transform: Callable[..., torch.Tensor] | None = None
-    """Maps stored scale entries to the stds the layer reads (``out=`` optional); None: as is."""
+    """Maps stored scale entries to the stds the layer reads (``out=`` optional; with ``out``,
+    ``square=`` also gets the stds' squares); None: as is."""
     scale_transform_derivative: Callable[[torch.Tensor], torch.Tensor] | None = None
     reads_variance = False
     """Whether a ``SAMPLE`` pass reads sigma^2: the network's cache then supplies it."""
@@ -329,7 +335,12 @@ class GaussianLinear(DiracLinear):
     @staticmethod
     def entropy(scales: torch.Tensor) -> torch.Tensor:
         """H(q) per seed from all its sigmas (S, R): sum of log(sigma) + R log(2 pi e) / 2."""
-        return scales.log().sum(dim=1) + 0.5 * LOG_2PI_E * scales.shape[1]
+        return GaussianLinear.entropy_of_logs(scales.log())
+
+    @staticmethod
+    def entropy_of_logs(log_scales: torch.Tensor) -> torch.Tensor:
+        """H(q) per seed from the logs of all its sigmas (S, R)."""
+        return log_scales.sum(dim=1) + 0.5 * LOG_2PI_E * log_scales.shape[1]
 
     @staticmethod
     def entropy_gradient(scales: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,271 @@
+"""The passes a Gaussian network makes over all of its widths, fused into one loop each.
+
+A GE step maps every rho of phi to sigma and sigma^2, sums the summands of -KL(q || p), adds the
+KL term's gradient and multiplies by d sigma / d rho: about twenty torch ops over tensors of all
+the widths of every seed. Each function here does one such chain in one call of a small C++
+library (``fused.cpp``) where it can, else with the torch ops it replaces (the fallback). The
+library computes what those torch ops compute bit for bit (it calls the functions torch's kernels
+call and rounds where they round), so a run gives the same numbers either way
+(``tests/ge_agents/test_fused.py`` compares the two op by op and over training steps).
+
+The library is used where that equality is known to hold: torch 2.13.0 running its AVX2 kernels
+on x86-64 Linux with one thread, float32 tensors. It is built with ``g++`` on first use (a few
+seconds) into ``$XDG_CACHE_HOME/ge-exploration`` (``~/.cache`` by default), under a name that
+hashes the source, the flags and torch's version, and checked against the fallback once per
+process before it is used. ``GE_FUSED=0`` turns it off; where it cannot be built or its check
+fails, the fallback runs and a warning says why. ``python -m ge_agents.fused`` builds it and
+says whether it is in use.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import torch
+
+SOURCE = Path(__file__).with_name("fused.cpp")
+TORCH_VERSION = "2.13.0"
+"""The torch whose kernels the library reproduces; other versions may round otherwise."""
+FLAGS = ["-O3", "-mavx2", "-mfma", "-DCPU_CAPABILITY_AVX2", "-DCPU_CAPABILITY=AVX2"]
+FLAGS += ["-ffp-contract=off", "-fPIC", "-shared", "-std=c++17", "-w"]
+SOFTPLUS_THRESHOLD = 20.0  # torch's: above it softplus(rho) rounds to rho in float32
+
+_library: ctypes.CDLL | None = None
+_state = "unloaded"  # "unloaded", "on" or the reason it is off
+_FLOAT_P = ctypes.POINTER(ctypes.c_float)
+
+
+# ---- the three fused passes ---------------------------------------------------------------------
+
+
+def softplus(rho: torch.Tensor, sigma: torch.Tensor, variance: torch.Tensor | None) -> None:
+    """Write sigma = log(1 + exp(rho)) (rho itself above 20) and, if given, sigma^2.
+
+    The three are (S, n) views with the same strides (blocks of phi-shaped tensors).
+    """
+    if _fusable([rho, sigma, variance]):
+        _library.ge_softplus(*_pointers(rho, sigma, variance), *_rows(rho))
+        return
+    torch.clamp(rho, max=SOFTPLUS_THRESHOLD, out=sigma)
+    torch.maximum(sigma.exp_().log1p_(), rho, out=sigma)
+    if variance is not None:
+        torch.square(sigma, out=variance)
+
+
+def neg_kl_terms(
+    sigma: torch.Tensor, loc: torch.Tensor, precision: torch.Tensor | None
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The summands of -KL(q || p) per seed: log(sigma), and (mu^2 + sigma^2) precision if given.
+
+    ``sigma`` and ``loc`` are (S, n) views with the same strides, ``precision`` (n,); the
+    summands come back as new contiguous (S, n) tensors.
+    """
+    if _fusable([sigma, loc], precision):
+        logs = torch.empty(sigma.shape)
+        moments = None if precision is None else torch.empty(sigma.shape)
+        rows, n, stride = _rows(sigma)
+        pointers = _pointers(sigma, loc, precision, logs, moments)
+        _library.ge_neg_kl_terms(*pointers, rows, n, stride)
+        return logs, moments
+    logs = sigma.log()
+    if precision is None:
+        return logs, None
+    return logs, (loc.square() + sigma.square()) * precision
+
+
+def kl_gradient(
+    grad_loc: torch.Tensor,
+    grad_scale: torch.Tensor,
+    sigma: torch.Tensor,
+    loc: torch.Tensor,
+    rho: torch.Tensor,
+    precision: torch.Tensor | None,
+    weight: torch.Tensor | None,
+) -> None:
+    """Finish a Gaussian network's gradient in place: add the KL term's, then map it to rho.
+
+    Unless ``weight`` (one per seed, (S,) or (1,)) is None, add ``weight`` times d(-KL)/d(mu,
+    sigma) = (-mu precision, 1 / sigma - sigma precision) (no precision: the flat prior, 1 /
+    sigma alone); then multiply the scales' gradient by d sigma / d rho = sigmoid(rho). All but
+    ``weight`` and ``precision`` (n,) are (S, n) views with the same strides.
+    """
+    if weight is not None:
+        weight = weight.view(-1, 1)
+    if _fusable([grad_loc, grad_scale, sigma, loc, rho], precision, weight):
+        rows, n, stride = _rows(sigma)
+        scratch = torch.empty(n)
+        pointers = _pointers(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+        weight_stride = 0 if weight is None or weight.shape[0] == 1 else weight.stride(0)
+        _library.ge_kl_gradient(*pointers, weight_stride, _pointer(scratch), rows, n, stride)
+        return
+    if weight is not None:
+        grad_scale.addcmul_(sigma.reciprocal(), weight)
+        if precision is not None:
+            grad_loc.addcmul_(loc * precision, weight, value=-1.0)
+            grad_scale.addcmul_(sigma * precision, weight, value=-1.0)
+    grad_scale.mul_(torch.sigmoid(rho))
+
+
+# ---- when the library is used -------------------------------------------------------------------
+
+
+def _fusable(rows: list[torch.Tensor | None], *others: torch.Tensor | None) -> bool:
+    """Whether the library computes this call as torch would.
+
+    It does for float32 tensors without autograd, with one torch thread, where the (S, n)
+    tensors ``rows`` share their layout (rows of n floats, the same stride between rows) and
+    ``others`` are contiguous.
+    """
+    if _state == "unloaded":
+        load()
+    if _library is None or torch.get_num_threads() != 1:
+        return False
+    layout = (rows[0].shape, rows[0].stride(0), 1)
+    tensors = [t for t in [*rows, *others] if t is not None]
+    return (
+        all(t.dtype == torch.float32 and not t.requires_grad for t in tensors)
+        and all((t.shape, *t.stride()) == layout for t in rows if t is not None)
+        and all(t.is_contiguous() for t in others if t is not None)
+    )
+
+
+def _rows(t: torch.Tensor) -> tuple[int, int, int]:
+    """(rows, row length, row stride) of an (S, n) view."""
+    return t.shape[0], t.shape[1], t.stride(0)
+
+
+def _pointer(t: torch.Tensor | None):
+    return None if t is None else ctypes.cast(t.data_ptr(), _FLOAT_P)
+
+
+def _pointers(*tensors: torch.Tensor | None) -> list:
+    return [_pointer(t) for t in tensors]
+
+
+def status() -> str:
+    """ "on" where the library is in use, else why not."""
+    if _state == "unloaded":
+        load()
+    return _state
+
+
+def enable(on: bool = True) -> None:
+    """Use the library (if it loads and checks out) or force the torch fallback."""
+    global _library, _state
+    _library, _state = None, "unloaded" if on else "off: turned off by enable(False)"
+
+
+def load() -> None:
+    """Build the library if needed, load it and check it against the fallback; set ``status``."""
+    global _library, _state
+    reason = _unsupported()
+    if reason:
+        _library, _state = None, f"off: {reason}"
+        return
+    try:
+        library = _declare(ctypes.CDLL(str(build())))
+    except (OSError, subprocess.CalledProcessError) as error:
+        _library, _state = None, f"off: the build failed ({error})"
+        warnings.warn(f"ge_agents.fused: {_state}; using torch ops", stacklevel=2)
+        return
+    _library, _state = library, "on"
+    mismatch = _self_check()
+    if mismatch:
+        _library, _state = None, f"off: {mismatch} differs from torch's ops here"
+        warnings.warn(f"ge_agents.fused: {_state}; using torch ops", stacklevel=2)
+
+
+def _unsupported() -> str:
+    """Why the library cannot reproduce torch's kernels on this machine ('' if it can)."""
+    if os.environ.get("GE_FUSED", "1") == "0":
+        return "GE_FUSED=0"
+    if sys.platform != "linux" or platform.machine() != "x86_64":
+        return f"built for x86-64 Linux, not {sys.platform} {platform.machine()}"
+    if torch.__version__.split("+")[0] != TORCH_VERSION:
+        return f"written for torch {TORCH_VERSION}, not {torch.__version__}"
+    capability = torch.backends.cpu.get_cpu_capability()
+    if capability != "AVX2":
+        return f"torch runs its {capability} kernels here, the library reproduces the AVX2 ones"
+    if shutil.which("g++") is None:
+        return "no g++ to build it with"
+    return ""
+
+
+def build() -> Path:
+    """The library's path, built with g++ if no build of this source and torch is cached."""
+    torch_dir = Path(torch.__file__).parent
+    source = SOURCE.read_bytes()
+    key = hashlib.sha256(source + " ".join(FLAGS + [torch.__version__]).encode()).hexdigest()
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ge-exploration"
+    library = cache / f"fused-{key[:16]}.so"
+    if library.exists():
+        return library
+    cache.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=cache) as folder:  # then one rename: builds may race
+        built = Path(folder) / library.name
+        command = ["g++", *FLAGS, f"-I{torch_dir / 'include'}", str(SOURCE), "-o", str(built)]
+        command += [f"-L{torch_dir / 'lib'}", f"-Wl,-rpath,{torch_dir / 'lib'}"]
+        command += ["-ltorch_cpu", "-lc10"]
+        subprocess.run(command, check=True, capture_output=True)
+        os.replace(built, library)
+    return library
+
+
+def _declare(library: ctypes.CDLL) -> ctypes.CDLL:
+    """Set the argument types of the library's functions."""
+    p, n = _FLOAT_P, ctypes.c_long
+    library.ge_softplus.argtypes = [p, p, p, n, n, n]
+    library.ge_neg_kl_terms.argtypes = [p, p, p, p, p, n, n, n]
+    library.ge_kl_gradient.argtypes = [p, p, p, p, p, p, p, n, p, n, n, n]
+    for function in (library.ge_softplus, library.ge_neg_kl_terms, library.ge_kl_gradient):
+        function.restype = None
+    return library
+
+
+def _self_check() -> str:
+    """The first function whose result differs from the fallback's on a sample ('' if none)."""
+    global _library
+    generator = torch.Generator().manual_seed(0)
+    rows, n, stride = 3, 1000 + 13, 2048  # a tail after the last full vector; strided rows
+    phi = torch.randn(rows, 2 * stride, generator=generator).mul_(3).sub_(4)
+    rho, loc = phi[:, :n], phi[:, stride : stride + n]
+    precision = torch.rand(n, generator=generator) * 100
+    weight = torch.rand(rows, generator=generator)
+    results = []
+    library = _library
+    for use in (library, None):
+        _library = use
+        sigma, variance = (torch.empty(rows, 2 * stride)[:, :n] for _ in range(2))
+        softplus(rho, sigma, variance)
+        logs, moments = neg_kl_terms(sigma, loc, precision)
+        grads = torch.randn(rows, 2 * stride, generator=torch.Generator().manual_seed(1))
+        grad_loc, grad_scale = grads[:, :n], grads[:, stride : stride + n]
+        kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+        results.append({"softplus": (sigma, variance), "neg_kl_terms": (logs, moments)})
+        results[-1]["kl_gradient"] = (grads,)
+    _library = library
+    for name, ours in results[0].items():
+        if not all(torch.equal(a, b) for a, b in zip(ours, results[1][name], strict=True)):
+            return name
+    return ""
+
+
+def main() -> None:
+    """Build the library and say whether this process uses it."""
+    load()
+    print(f"ge_agents.fused: {status()}")
+    if _library is not None:
+        print(f"library: {build()}")
+
+
+if __name__ == "__main__":
+    main()
