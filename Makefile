@@ -20,6 +20,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(PIP_INSTALL) -e '.[test,docs]'
 	$(COMPILE)
+	$(BIN)/python -c 'from ge_agents import fused; fused.main()'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -13,8 +13,9 @@ on x86-64 Linux with one thread, float32 tensors. It is built with ``g++`` on fi
 seconds) into ``$XDG_CACHE_HOME/ge-exploration`` (``~/.cache`` by default), under a name that
 hashes the source, the flags and torch's version, and checked against the fallback once per
 process before it is used. ``GE_FUSED=0`` turns it off; where it cannot be built or its check
-fails, the fallback runs and a warning says why. ``python -m ge_agents.fused`` builds it and
-says whether it is in use.
+fails, the fallback runs and a warning says why. ``python -c "from ge_agents import fused;
+fused.main()"`` builds it and says whether it is in use (``make test`` and ``make demo`` do so in
+their set-up).
 """
 
 from __future__ import annotations
@@ -123,19 +124,24 @@ def _fusable(rows: list[torch.Tensor | None], *others: torch.Tensor | None) -> b
 
     It does for float32 tensors without autograd, with one torch thread, where the (S, n)
     tensors ``rows`` share their layout (rows of n floats, the same stride between rows) and
-    ``others`` are contiguous.
+    ``others`` are contiguous. (Plain loops: this runs several times a step.)
     """
-    if _state == "unloaded":
+    if _state != "on":
+        if _state != "unloaded":
+            return False
         load()
     if _library is None or torch.get_num_threads() != 1:
         return False
-    layout = (rows[0].shape, rows[0].stride(0), 1)
-    tensors = [t for t in [*rows, *others] if t is not None]
-    return (
-        all(t.dtype == torch.float32 and not t.requires_grad for t in tensors)
-        and all((t.shape, *t.stride()) == layout for t in rows if t is not None)
-        and all(t.is_contiguous() for t in others if t is not None)
-    )
+    shape, strides, float32 = rows[0].shape, (rows[0].stride(0), 1), torch.float32
+    for t in rows:
+        if t is not None and (
+            t.dtype != float32 or t.requires_grad or t.shape != shape or t.stride() != strides
+        ):
+            return False
+    for t in others:
+        if t is not None and (t.dtype != float32 or t.requires_grad or not t.is_contiguous()):
+            return False
+    return True
 
 
 def _rows(t: torch.Tensor) -> tuple[int, int, int]:
@@ -152,7 +158,7 @@ def _pointers(*tensors: torch.Tensor | None) -> list:
 
 
 def status() -> str:
-    """ "on" where the library is in use, else why not."""
+    """The library's state: "on" where it is in use, else "off: " and the reason."""
     if _state == "unloaded":
         load()
     return _state
@@ -204,7 +210,8 @@ def build() -> Path:
     """The library's path, built with g++ if no build of this source and torch is cached."""
     torch_dir = Path(torch.__file__).parent
     source = SOURCE.read_bytes()
-    key = hashlib.sha256(source + " ".join(FLAGS + [torch.__version__]).encode()).hexdigest()
+    toolchain = " ".join([*FLAGS, torch.__version__, str(torch_dir)])
+    key = hashlib.sha256(source + toolchain.encode()).hexdigest()
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ge-exploration"
     library = cache / f"fused-{key[:16]}.so"
     if library.exists():
@@ -232,8 +239,12 @@ def _declare(library: ctypes.CDLL) -> ctypes.CDLL:
 
 
 def _self_check() -> str:
-    """The first function whose result differs from the fallback's on a sample ('' if none)."""
+    """The first function whose result differs from the fallback's on a sample ('' if none).
+
+    Run with one torch thread, as the library is used.
+    """
     global _library
+    library, threads = _library, torch.get_num_threads()
     generator = torch.Generator().manual_seed(0)
     rows, n, stride = 3, 1000 + 13, 2048  # a tail after the last full vector; strided rows
     phi = torch.randn(rows, 2 * stride, generator=generator).mul_(3).sub_(4)
@@ -241,18 +252,22 @@ def _self_check() -> str:
     precision = torch.rand(n, generator=generator) * 100
     weight = torch.rand(rows, generator=generator)
     results = []
-    library = _library
-    for use in (library, None):
-        _library = use
-        sigma, variance = (torch.empty(rows, 2 * stride)[:, :n] for _ in range(2))
-        softplus(rho, sigma, variance)
-        logs, moments = neg_kl_terms(sigma, loc, precision)
-        grads = torch.randn(rows, 2 * stride, generator=torch.Generator().manual_seed(1))
-        grad_loc, grad_scale = grads[:, :n], grads[:, stride : stride + n]
-        kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
-        results.append({"softplus": (sigma, variance), "neg_kl_terms": (logs, moments)})
-        results[-1]["kl_gradient"] = (grads,)
-    _library = library
+    torch.set_num_threads(1)
+    try:
+        for use in (library, None):
+            _library = use
+            sigma, variance = (torch.empty(rows, 2 * stride)[:, :n] for _ in range(2))
+            softplus(rho, sigma, variance)
+            logs, moments = neg_kl_terms(sigma, loc, precision)
+            grads = torch.randn(rows, 2 * stride, generator=torch.Generator().manual_seed(1))
+            grad_loc, grad_scale = grads[:, :n], grads[:, stride : stride + n]
+            kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+            results.append(
+                {"softplus": (sigma, variance), "neg_kl_terms": (logs, moments), "kl": (grads,)}
+            )
+    finally:
+        _library = library
+        torch.set_num_threads(threads)
     for name, ours in results[0].items():
         if not all(torch.equal(a, b) for a, b in zip(ours, results[1][name], strict=True)):
             return name
@@ -265,7 +280,3 @@ def main() -> None:
     print(f"ge_agents.fused: {status()}")
     if _library is not None:
         print(f"library: {build()}")
-
-
-if __name__ == "__main__":
-    main()

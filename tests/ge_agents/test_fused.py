@@ -1,0 +1,112 @@
+"""The fused passes over phi give the torch fallback's numbers bit for bit, and are used here."""
+
+import contextlib
+
+import pytest
+import torch
+
+from ge_agents import fused
+from tests.ge_agents.helpers import run_lockstep
+
+ROWS, WIDTH, STRIDE = 5, 15402, 30848  # a GE network's 5 seeds: 15,402 widths in rows of phi
+
+
+@contextlib.contextmanager
+def torch_ops():
+    """The body runs with the torch fallback; then the library loads again."""
+    fused.enable(False)
+    try:
+        yield
+    finally:
+        fused.enable(True)
+
+
+def test_the_library_builds_and_is_used_where_it_reproduces_torch():
+    reason = fused._unsupported()
+    assert fused.status() == ("on" if not reason else f"off: {reason}")
+    if not reason:  # this project's machines: x86-64 Linux, torch 2.13.0 on AVX2, g++
+        assert fused.build().exists()
+
+
+def test_turned_off_it_says_so():
+    with torch_ops():
+        assert fused.status() == "off: turned off by enable(False)"
+        assert not fused._fusable([torch.zeros(2, 3)])
+
+
+def phi_like(generator, rows=ROWS, width=WIDTH, stride=STRIDE, mean=0.0, scale=3.0):
+    """Two (rows, width) blocks of one phi-shaped tensor: loc-like and scale-like views."""
+    phi = torch.randn(rows, 2 * stride, generator=generator).mul_(scale).add_(mean)
+    return phi[:, :width], phi[:, stride : stride + width]
+
+
+def all_three(generator, precision, weight, rows=ROWS, width=WIDTH, stride=STRIDE):
+    """Every fused function's results on one sample, from the library or the fallback."""
+    loc, rho = phi_like(generator, rows, width, stride)
+    rho.sub_(4).mul_(3)  # sigmas from ~1e-16 up, some rho above the threshold of 20
+    rho[0, :3] = torch.tensor([25.0, 20.0, -90.0])
+    sigma, variance = phi_like(generator, rows, width, stride)
+    fused.softplus(rho, sigma, variance)
+    logs, moments = fused.neg_kl_terms(sigma, loc, precision)
+    grad_loc, grad_scale = phi_like(generator, rows, width, stride)
+    fused.kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+    return [sigma, variance, logs, moments, grad_loc, grad_scale]
+
+
+@pytest.mark.parametrize("prior", [True, False], ids=["gaussian-prior", "flat-prior"])
+@pytest.mark.parametrize("weights", ["per-seed", "shared", "none"])
+@pytest.mark.parametrize("width", [WIDTH, 7, 64])  # tails of 10, all tail, none
+def test_each_fused_pass_equals_the_torch_ops_it_replaces(prior, weights, width):
+    assert fused.status() == "on" or fused._unsupported()
+    results = []
+    for ops in (contextlib.nullcontext, torch_ops):
+        with ops():
+            generator = torch.Generator().manual_seed(width)
+            precision = torch.rand(width, generator=generator) * 100 if prior else None
+            weight = {
+                "per-seed": torch.rand(ROWS, generator=generator),
+                "shared": torch.rand(1, generator=generator),
+            }
+            results.append(all_three(generator, precision, weight.get(weights), width=width))
+    for ours, theirs in zip(*results, strict=True):
+        assert (ours is None) == (theirs is None)
+        if ours is not None:  # bit for bit, NaN where the fallback gives NaN (1 / 0 - inf)
+            torch.testing.assert_close(ours, theirs, rtol=0, atol=0, equal_nan=True)
+
+
+def test_autograd_and_float64_take_the_torch_ops():
+    rho = torch.zeros(2, 8, requires_grad=True)
+    assert not fused._fusable([rho]), "a tensor under autograd"
+    assert not fused._fusable([torch.zeros(2, 8, dtype=torch.float64)]), "float64"
+    assert not fused._fusable([torch.zeros(2, 8), torch.zeros(2, 16)[:, ::2]]), "strided rows"
+
+
+def count_library_calls(monkeypatch):
+    """Count the library's calls by function name (none where it is off)."""
+    calls = {}
+    if fused.status() != "on":
+        return calls
+    real = fused._library
+
+    class Counting:
+        def __getattr__(self, name):
+            calls[name] = calls.get(name, 0) + 1
+            return getattr(real, name)
+
+    monkeypatch.setattr(fused, "_library", Counting())
+    return calls
+
+
+@pytest.mark.parametrize("algorithm", ["ge", "ge-paper", "ge-categorical", "ddpg-ge"])
+def test_training_steps_are_the_same_with_the_library_and_without(algorithm, monkeypatch):
+    """Two seeds in lockstep, 300 steps with ~100 updates, each way: every bit of phi agrees."""
+    calls = count_library_calls(monkeypatch)
+    fast_actions, fast = run_lockstep(algorithm, [2, 5], 300, {"learning_starts": 200})
+    monkeypatch.undo()
+    with torch_ops():
+        slow_actions, slow = run_lockstep(algorithm, [2, 5], 300, {"learning_starts": 200})
+    if not fused._unsupported():
+        assert calls.get("ge_softplus", 0) > 100 and calls.get("ge_kl_gradient", 0) > 100
+    assert (fast_actions == slow_actions).all()
+    for a, b in zip(fast.online.parameters(), slow.online.parameters(), strict=True):
+        assert torch.equal(a, b)
