@@ -32,7 +32,7 @@ import gymnasium as gym
 import torch
 
 import ge_envs
-from ge_agents import ALGORITHMS, make_agent
+from ge_agents import ALGORITHMS, fused, make_agent
 from ge_agents.posteriors import GroupedLinear, IndependentLinear
 from ge_agents.training import train_lockstep
 
@@ -234,6 +234,7 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
+    print(f"ge_agents.fused (the Gaussian networks' passes over phi): {fused.status()}")
     actor_critic = [
         n for n in args.algorithms if ALGORITHMS[algorithm_and_config(n)[0]].actor_critic
     ]

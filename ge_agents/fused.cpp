@@ -102,4 +102,19 @@ void ge_kl_gradient(float* grad_loc, float* grad_scale, const float* sigma, cons
   }
 }
 
+// The end of a Gaussian layer's SAMPLE pass (local reparameterization), in place: std =
+// sqrt(std) over all `rows * n` floats (torch's sqrt_), then mean = mean + std * eps (addcmul),
+// row by row: mean and std hold rows of n floats back to back, eps rows of n floats `eps_stride`
+// apart.
+void ge_sample_outputs(float* mean, float* std, const float* eps, long rows, long n,
+                       long eps_stride) {
+  vmsSqrt(rows * n, std, std, VML_MODE);
+  for (long r = 0; r < rows; ++r) {
+    float* m = mean + r * n;
+    const float* s = std + r * n;
+    const float* e = eps + r * eps_stride;
+    for (long i = 0; i < n; ++i) m[i] = std::fma(s[i], e[i], m[i]);
+  }
+}
+
 }  // extern "C"

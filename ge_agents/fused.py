@@ -42,7 +42,6 @@ SOFTPLUS_THRESHOLD = 20.0  # torch's: above it softplus(rho) rounds to rho in fl
 
 _library: ctypes.CDLL | None = None
 _state = "unloaded"  # "unloaded", "on" or the reason it is off
-_FLOAT_P = ctypes.POINTER(ctypes.c_float)
 
 
 # ---- the three fused passes ---------------------------------------------------------------------
@@ -116,6 +115,20 @@ def kl_gradient(
     grad_scale.mul_(torch.sigmoid(rho))
 
 
+def sample_outputs(mean: torch.Tensor, std: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+    """A Gaussian layer's outputs mean + sqrt(v) eps, given mean and v (in ``std``).
+
+    ``std`` becomes sqrt(v) in place. All three are (S, B, out), ``mean`` and ``std`` fresh
+    contiguous tensors; the library writes the outputs over ``mean`` and returns it.
+    """
+    S, B, n = mean.shape
+    rows_of_eps = eps.dtype == torch.float32 and eps.stride()[1:] == (n, 1)
+    if rows_of_eps and not eps.requires_grad and _fusable([], mean, std):
+        _library.ge_sample_outputs(*_pointers(mean, std, eps), S, B * n, eps.stride(0))
+        return mean
+    return torch.addcmul(mean, std.sqrt_(), eps)
+
+
 # ---- when the library is used -------------------------------------------------------------------
 
 
@@ -132,7 +145,8 @@ def _fusable(rows: list[torch.Tensor | None], *others: torch.Tensor | None) -> b
         load()
     if _library is None or torch.get_num_threads() != 1:
         return False
-    shape, strides, float32 = rows[0].shape, (rows[0].stride(0), 1), torch.float32
+    float32 = torch.float32
+    shape, strides = (rows[0].shape, (rows[0].stride(0), 1)) if rows else (None, None)
     for t in rows:
         if t is not None and (
             t.dtype != float32 or t.requires_grad or t.shape != shape or t.stride() != strides
@@ -149,12 +163,13 @@ def _rows(t: torch.Tensor) -> tuple[int, int, int]:
     return t.shape[0], t.shape[1], t.stride(0)
 
 
-def _pointer(t: torch.Tensor | None):
-    return None if t is None else ctypes.cast(t.data_ptr(), _FLOAT_P)
+def _pointer(t: torch.Tensor | None) -> int | None:
+    """The address of ``t``'s first element (None: a null pointer)."""
+    return None if t is None else t.data_ptr()
 
 
-def _pointers(*tensors: torch.Tensor | None) -> list:
-    return [_pointer(t) for t in tensors]
+def _pointers(*tensors: torch.Tensor | None) -> list[int | None]:
+    return [None if t is None else t.data_ptr() for t in tensors]
 
 
 def status() -> str:
@@ -229,12 +244,13 @@ def build() -> Path:
 
 def _declare(library: ctypes.CDLL) -> ctypes.CDLL:
     """Set the argument types of the library's functions."""
-    p, n = _FLOAT_P, ctypes.c_long
+    p, n = ctypes.c_void_p, ctypes.c_long  # float arrays, passed as addresses
     library.ge_softplus.argtypes = [p, p, p, n, n, n]
     library.ge_neg_kl_terms.argtypes = [p, p, p, p, p, n, n, n]
     library.ge_kl_gradient.argtypes = [p, p, p, p, p, p, p, n, p, n, n, n]
-    for function in (library.ge_softplus, library.ge_neg_kl_terms, library.ge_kl_gradient):
-        function.restype = None
+    library.ge_sample_outputs.argtypes = [p, p, p, n, n, n]
+    for name in ("ge_softplus", "ge_neg_kl_terms", "ge_kl_gradient", "ge_sample_outputs"):
+        getattr(library, name).restype = None
     return library
 
 
@@ -262,9 +278,12 @@ def _self_check() -> str:
             grads = torch.randn(rows, 2 * stride, generator=torch.Generator().manual_seed(1))
             grad_loc, grad_scale = grads[:, :n], grads[:, stride : stride + n]
             kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+            mean, v = (phi[:, i : i + 3 * 100].reshape(rows, 3, 100).clone() for i in (0, 400))
+            outputs = sample_outputs(mean, v.abs_(), phi[:, 800:1100].view(rows, 3, 100))
             results.append(
                 {"softplus": (sigma, variance), "neg_kl_terms": (logs, moments), "kl": (grads,)}
             )
+            results[-1]["sample_outputs"] = (outputs, v)
     finally:
         _library = library
         torch.set_num_threads(threads)

@@ -282,8 +282,9 @@ class GaussianLinear(DiracLinear):
                 scale["bias_sigma"].square(),
             )
         x_squared = x.square()
-        std = torch.baddbmm(bias_variance, x_squared, weight_variance).sqrt_()
-        return torch.addcmul(mean, std, eps), (x, x_squared, weight_variance, std, eps)
+        std = torch.baddbmm(bias_variance, x_squared, weight_variance)
+        out = fused.sample_outputs(mean, std, eps)  # std becomes sqrt(v)
+        return out, (x, x_squared, weight_variance, std, eps)
 
     def sample_forward(self, loc: Params, scale: Params, x: torch.Tensor, eps) -> tuple:
         """The ``SAMPLE`` pass and what ``sample_backward`` needs: (out, saved)."""

@@ -74,6 +74,21 @@ def test_each_fused_pass_equals_the_torch_ops_it_replaces(prior, weights, width)
             torch.testing.assert_close(ours, theirs, rtol=0, atol=0, equal_nan=True)
 
 
+@pytest.mark.parametrize("batch", [64, 1])  # a step's minibatch; acting (100 = 6 x 16 + 4)
+def test_a_gaussian_layers_outputs_equal_the_torch_ops(batch):
+    results = []
+    for ops in (contextlib.nullcontext, torch_ops):
+        with ops():
+            generator = torch.Generator().manual_seed(batch)
+            mean, variance = (torch.randn(ROWS, batch, 100, generator=generator) for _ in "mv")
+            noise = torch.randn(ROWS, batch * 100 + 36, generator=generator)  # rows apart
+            eps = noise[:, : batch * 100].view(ROWS, batch, 100)
+            std = variance.abs_()
+            results.append((fused.sample_outputs(mean, std, eps), std))
+    for ours, theirs in zip(*results, strict=True):
+        assert torch.equal(ours, theirs)
+
+
 def test_autograd_and_float64_take_the_torch_ops():
     rho = torch.zeros(2, 8, requires_grad=True)
     assert not fused._fusable([rho]), "a tensor under autograd"
@@ -106,7 +121,8 @@ def test_training_steps_are_the_same_with_the_library_and_without(algorithm, mon
     with torch_ops():
         slow_actions, slow = run_lockstep(algorithm, [2, 5], 300, {"learning_starts": 200})
     if not fused._unsupported():
-        assert calls.get("ge_softplus", 0) > 100 and calls.get("ge_kl_gradient", 0) > 100
+        for name in ("ge_softplus", "ge_kl_gradient", "ge_neg_kl_terms", "ge_sample_outputs"):
+            assert calls.get(name, 0) > 100, name
     assert (fast_actions == slow_actions).all()
     for a, b in zip(fast.online.parameters(), slow.online.parameters(), strict=True):
         assert torch.equal(a, b)
