@@ -105,7 +105,7 @@ def kl_gradient(
         scratch = torch.empty(n)
         pointers = _pointers(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
         weight_stride = 0 if weight is None or weight.shape[0] == 1 else weight.stride(0)
-        _library.ge_kl_gradient(*pointers, weight_stride, _pointer(scratch), rows, n, stride)
+        _library.ge_kl_gradient(*pointers, weight_stride, scratch.data_ptr(), rows, n, stride)
         return
     if weight is not None:
         grad_scale.addcmul_(sigma.reciprocal(), weight)
@@ -163,12 +163,8 @@ def _rows(t: torch.Tensor) -> tuple[int, int, int]:
     return t.shape[0], t.shape[1], t.stride(0)
 
 
-def _pointer(t: torch.Tensor | None) -> int | None:
-    """The address of ``t``'s first element (None: a null pointer)."""
-    return None if t is None else t.data_ptr()
-
-
 def _pointers(*tensors: torch.Tensor | None) -> list[int | None]:
+    """The addresses of the tensors' first elements (None: a null pointer)."""
     return [None if t is None else t.data_ptr() for t in tensors]
 
 
