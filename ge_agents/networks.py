@@ -190,13 +190,14 @@ class QNetwork(nn.Module):
         views = self.split(self.phi, self.scale_transform)
         return views.locs, views.scales, views.scale_block, views.loc_block
 
-    @torch.no_grad()
     def cached_params(self) -> tuple:
         """``params()`` without autograd, from buffers refreshed only when phi has changed.
 
         The views are made once; the sigmas, and the variances sigma^2 of layers that read
         them (``reads_variance``), are recomputed in place when phi's version counter moves
         (an optimizer step, ``load_state_dict``, an in-place edit of a view all bump it).
+        No ``no_grad`` is needed (and none is paid for on every call): every view and buffer
+        is of ``phi.detach()`` or made apart from phi.
         """
         cache, phi = self._cache, self.phi
         if cache is None or cache.raw.loc_block.data_ptr() != phi.data_ptr():
