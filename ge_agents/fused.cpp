@@ -16,9 +16,10 @@
 using Vec = at::vec::Vectorized<float>;
 
 extern "C" {
-void vmsExp(long long n, const float* a, float* r, long long mode);
-void vmsLn(long long n, const float* a, float* r, long long mode);
-void vmsSqrt(long long n, const float* a, float* r, long long mode);
+// torch links MKL's LP64 interface: 32-bit lengths, a 64-bit mode.
+void vmsExp(int n, const float* a, float* r, long long mode);
+void vmsLn(int n, const float* a, float* r, long long mode);
+void vmsSqrt(int n, const float* a, float* r, long long mode);
 }
 
 namespace {

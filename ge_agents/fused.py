@@ -11,11 +11,11 @@ call and rounds where they round), so a run gives the same numbers either way
 The library is used where that equality is known to hold: torch 2.13.0 running its AVX2 kernels
 on x86-64 Linux with one thread, float32 tensors. It is built with ``g++`` on first use (a few
 seconds) into ``$XDG_CACHE_HOME/ge-exploration`` (``~/.cache`` by default), under a name that
-hashes the source, the flags and torch's version, and checked against the fallback once per
-process before it is used. ``GE_FUSED=0`` turns it off; where it cannot be built or its check
-fails, the fallback runs and a warning says why. ``python -c "from ge_agents import fused;
-fused.main()"`` builds it and says whether it is in use (``make test`` and ``make demo`` do so in
-their set-up).
+hashes the source, the flags and torch's version (a file whose SHA-256 does not match the one
+written beside it is rebuilt), and checked against the fallback once per process before it is
+used. ``GE_FUSED=0`` turns it off; where it cannot be built or its check fails, the fallback
+runs and a warning says why. ``python -c "from ge_agents import fused; fused.main()"`` builds it
+and says whether it is in use (``make test`` and ``make demo`` do so in their set-up).
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ TORCH_VERSION = "2.13.0"
 FLAGS = ["-O3", "-mavx2", "-mfma", "-DCPU_CAPABILITY_AVX2", "-DCPU_CAPABILITY=AVX2"]
 FLAGS += ["-ffp-contract=off", "-fPIC", "-shared", "-std=c++17", "-w"]
 SOFTPLUS_THRESHOLD = 20.0  # torch's: above it softplus(rho) rounds to rho in float32
+BUILD_TIMEOUT_S = 300
+VML_MAX_LENGTH = 2**31  # VML takes 32-bit lengths; torch splits longer arrays, the library doesn't
 
 _library: ctypes.CDLL | None = None
 _state = "unloaded"  # "unloaded", "on" or the reason it is off
@@ -69,9 +71,9 @@ def neg_kl_terms(
     ``sigma`` and ``loc`` are (S, n) views with the same strides, ``precision`` (n,); the
     summands come back as new contiguous (S, n) tensors.
     """
-    if _fusable([sigma, loc], precision):
-        logs = torch.empty(sigma.shape)
-        moments = None if precision is None else torch.empty(sigma.shape)
+    if _fusable([sigma, loc], precision) and _one_per_width(precision, sigma):
+        logs = torch.empty(sigma.shape, dtype=torch.float32)
+        moments = None if precision is None else torch.empty(sigma.shape, dtype=torch.float32)
         rows, n, stride = _rows(sigma)
         pointers = _pointers(sigma, loc, precision, logs, moments)
         _library.ge_neg_kl_terms(*pointers, rows, n, stride)
@@ -100,9 +102,10 @@ def kl_gradient(
     """
     if weight is not None:
         weight = weight.view(-1, 1)
-    if _fusable([grad_loc, grad_scale, sigma, loc, rho], precision, weight):
+    fusable = _fusable([grad_loc, grad_scale, sigma, loc, rho], precision, weight)
+    if fusable and _one_per_width(precision, sigma) and _one_per_row(weight, sigma):
         rows, n, stride = _rows(sigma)
-        scratch = torch.empty(n)
+        scratch = torch.empty(n, dtype=torch.float32)
         pointers = _pointers(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
         weight_stride = 0 if weight is None or weight.shape[0] == 1 else weight.stride(0)
         _library.ge_kl_gradient(*pointers, weight_stride, scratch.data_ptr(), rows, n, stride)
@@ -122,8 +125,8 @@ def sample_outputs(mean: torch.Tensor, std: torch.Tensor, eps: torch.Tensor) -> 
     contiguous tensors; the library writes the outputs over ``mean`` and returns it.
     """
     S, B, n = mean.shape
-    rows_of_eps = eps.dtype == torch.float32 and eps.stride()[1:] == (n, 1)
-    if rows_of_eps and not eps.requires_grad and _fusable([], mean, std):
+    same_shape = eps.shape == std.shape == mean.shape and mean.numel() < VML_MAX_LENGTH
+    if same_shape and eps.stride()[1:] == (n, 1) and _plain(eps) and _fusable([], mean, std):
         _library.ge_sample_outputs(*_pointers(mean, std, eps), S, B * n, eps.stride(0))
         return mean
     return torch.addcmul(mean, std.sqrt_(), eps)
@@ -135,9 +138,10 @@ def sample_outputs(mean: torch.Tensor, std: torch.Tensor, eps: torch.Tensor) -> 
 def _fusable(rows: list[torch.Tensor | None], *others: torch.Tensor | None) -> bool:
     """Whether the library computes this call as torch would.
 
-    It does for float32 tensors without autograd, with one torch thread, where the (S, n)
-    tensors ``rows`` share their layout (rows of n floats, the same stride between rows) and
-    ``others`` are contiguous. (Plain loops: this runs several times a step.)
+    It does for float32 CPU tensors without autograd, with one torch thread, where the (S, n)
+    tensors ``rows`` share their layout (rows of n floats, the same stride between rows, gaps
+    between them: torch runs back-to-back rows as one, with one scalar tail) and ``others`` are
+    contiguous. (Plain loops: this runs several times a step.)
     """
     if _state != "on":
         if _state != "unloaded":
@@ -145,17 +149,34 @@ def _fusable(rows: list[torch.Tensor | None], *others: torch.Tensor | None) -> b
         load()
     if _library is None or torch.get_num_threads() != 1:
         return False
-    float32 = torch.float32
-    shape, strides = (rows[0].shape, (rows[0].stride(0), 1)) if rows else (None, None)
+    if rows:
+        if rows[0].dim() != 2:
+            return False
+        shape, strides = rows[0].shape, (rows[0].stride(0), 1)
+        if (shape[0] > 1 and strides[0] <= shape[1]) or shape[1] >= VML_MAX_LENGTH:
+            return False
     for t in rows:
-        if t is not None and (
-            t.dtype != float32 or t.requires_grad or t.shape != shape or t.stride() != strides
-        ):
+        if t is not None and not (_plain(t) and t.shape == shape and t.stride() == strides):
             return False
     for t in others:
-        if t is not None and (t.dtype != float32 or t.requires_grad or not t.is_contiguous()):
+        if t is not None and not (_plain(t) and t.is_contiguous()):
             return False
     return True
+
+
+def _plain(t: torch.Tensor) -> bool:
+    """A float32 CPU tensor outside autograd."""
+    return t.dtype == torch.float32 and not t.requires_grad and t.is_cpu
+
+
+def _one_per_width(precision: torch.Tensor | None, rows: torch.Tensor) -> bool:
+    """Whether ``precision`` is None or has one entry per column of ``rows`` (no broadcast)."""
+    return precision is None or precision.shape == rows.shape[1:]
+
+
+def _one_per_row(weight: torch.Tensor | None, rows: torch.Tensor) -> bool:
+    """Whether ``weight`` is None or a column of one entry per row of ``rows``, or one for all."""
+    return weight is None or (weight.dim() == 2 and weight.shape[0] in (1, rows.shape[0]))
 
 
 def _rows(t: torch.Tensor) -> tuple[int, int, int]:
@@ -190,15 +211,30 @@ def load() -> None:
         return
     try:
         library = _declare(ctypes.CDLL(str(build())))
-    except (OSError, subprocess.CalledProcessError) as error:
-        _library, _state = None, f"off: the build failed ({error})"
-        warnings.warn(f"ge_agents.fused: {_state}; using torch ops", stacklevel=2)
+    except subprocess.CalledProcessError as error:  # g++'s last line says why
+        last_line = error.stderr.decode(errors="replace").strip().rpartition("\n")[2]
+        _turn_off(f"g++ failed to build it ({last_line or error})")
+        return
+    except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as error:
+        _turn_off(f"it could not be built or loaded ({error})")
         return
     _library, _state = library, "on"
-    mismatch = _self_check()
-    if mismatch:
-        _library, _state = None, f"off: {mismatch} differs from torch's ops here"
-        warnings.warn(f"ge_agents.fused: {_state}; using torch ops", stacklevel=2)
+    try:
+        problem = _self_check()
+    except Exception as error:  # a set-up the check cannot run in (another default device...)
+        problem = f"its check against torch's ops failed ({error})"
+    except BaseException:  # interrupted: check again on the next call
+        _library, _state = None, "unloaded"
+        raise
+    if problem:
+        _turn_off(problem)
+
+
+def _turn_off(reason: str) -> None:
+    """Use the torch fallback from now on, and warn why."""
+    global _library, _state
+    _library, _state = None, f"off: {reason}"
+    warnings.warn(f"ge_agents.fused: {_state}; using torch ops", stacklevel=3)
 
 
 def _unsupported() -> str:
@@ -225,17 +261,26 @@ def build() -> Path:
     key = hashlib.sha256(source + toolchain.encode()).hexdigest()
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ge-exploration"
     library = cache / f"fused-{key[:16]}.so"
-    if library.exists():
+    digest = library.with_suffix(".sha256")  # a truncated library would crash the loader
+    if library.exists() and digest.exists() and digest.read_text() == _sha256(library):
         return library
     cache.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=cache) as folder:  # then one rename: builds may race
-        built = Path(folder) / library.name
+    with tempfile.TemporaryDirectory(dir=cache) as folder:  # then renames: builds may race
+        built, built_digest = Path(folder) / library.name, Path(folder) / digest.name
         command = ["g++", *FLAGS, f"-I{torch_dir / 'include'}", str(SOURCE), "-o", str(built)]
         command += [f"-L{torch_dir / 'lib'}", f"-Wl,-rpath,{torch_dir / 'lib'}"]
         command += ["-ltorch_cpu", "-lc10"]
-        subprocess.run(command, check=True, capture_output=True)
+        subprocess.run(command, check=True, capture_output=True, timeout=BUILD_TIMEOUT_S)
+        with open(built, "rb") as file:
+            os.fsync(file.fileno())
+        built_digest.write_text(_sha256(built))
         os.replace(built, library)
+        os.replace(built_digest, digest)  # last: a library without its digest is rebuilt
     return library
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _declare(library: ctypes.CDLL) -> ctypes.CDLL:
@@ -251,42 +296,56 @@ def _declare(library: ctypes.CDLL) -> ctypes.CDLL:
 
 
 def _self_check() -> str:
-    """The first function whose result differs from the fallback's on a sample ('' if none).
+    """Why the library's results differ from the fallback's on a sample ('' if they do not).
 
-    Run with one torch thread, as the library is used.
+    Run with one torch thread and float32 CPU tensors, as the library is used.
     """
     global _library
     library, threads = _library, torch.get_num_threads()
     generator = torch.Generator().manual_seed(0)
     rows, n, stride = 3, 1000 + 13, 2048  # a tail after the last full vector; strided rows
-    phi = torch.randn(rows, 2 * stride, generator=generator).mul_(3).sub_(4)
+
+    def sample(*shape: int) -> torch.Tensor:
+        return torch.randn(*shape, generator=generator, dtype=torch.float32, device="cpu")
+
+    phi = sample(rows, 2 * stride).mul_(3).sub_(4)
     rho, loc = phi[:, :n], phi[:, stride : stride + n]
-    precision = torch.rand(n, generator=generator) * 100
-    weight = torch.rand(rows, generator=generator)
+    precision, weight = sample(n).square_().mul_(100), sample(rows).abs_()
+    grads = sample(rows, 2 * stride)
+    kl_cases = [(precision, weight), (None, weight[:1]), (precision, None)]
     results = []
     torch.set_num_threads(1)
     try:
         for use in (library, None):
             _library = use
-            sigma, variance = (torch.empty(rows, 2 * stride)[:, :n] for _ in range(2))
+            sigma, variance = (torch.empty_like(phi)[:, :n] for _ in range(2))
             softplus(rho, sigma, variance)
-            logs, moments = neg_kl_terms(sigma, loc, precision)
-            grads = torch.randn(rows, 2 * stride, generator=torch.Generator().manual_seed(1))
-            grad_loc, grad_scale = grads[:, :n], grads[:, stride : stride + n]
-            kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+            result = {
+                "softplus": (sigma, variance),
+                "neg_kl_terms": neg_kl_terms(sigma, loc, None),
+            }
+            result["neg_kl_terms"] += neg_kl_terms(sigma, loc, precision)
+            for i, (prior, weights) in enumerate(kl_cases):
+                grad = grads.clone()
+                kl_gradient(
+                    grad[:, :n], grad[:, stride : stride + n], sigma, loc, rho, prior, weights
+                )
+                result[f"kl_gradient (case {i})"] = (grad,)
             mean, v = (phi[:, i : i + 3 * 100].reshape(rows, 3, 100).clone() for i in (0, 400))
             outputs = sample_outputs(mean, v.abs_(), phi[:, 800:1100].view(rows, 3, 100))
-            results.append(
-                {"softplus": (sigma, variance), "neg_kl_terms": (logs, moments), "kl": (grads,)}
-            )
-            results[-1]["sample_outputs"] = (outputs, v)
+            result["sample_outputs"] = (outputs, v)
+            results.append(result)
     finally:
         _library = library
         torch.set_num_threads(threads)
     for name, ours in results[0].items():
-        if not all(torch.equal(a, b) for a, b in zip(ours, results[1][name], strict=True)):
-            return name
+        if not all(_equal(a, b) for a, b in zip(ours, results[1][name], strict=True)):
+            return f"{name} differs from torch's ops here"
     return ""
+
+
+def _equal(a: torch.Tensor | None, b: torch.Tensor | None) -> bool:
+    return a is b or (a is not None and b is not None and torch.equal(a, b))
 
 
 def main() -> None:

@@ -103,7 +103,7 @@ class QNetwork(nn.Module):
         self.scale_transform_derivative = layer.scale_transform_derivative
         self.reads_variance = layer.reads_variance
         self.entropy_of, self.entropy_gradient_of = layer.entropy, layer.entropy_gradient
-        self.fused_widths = issubclass(layer, GaussianLinear)
+        self.fused_widths = layer is GaussianLinear  # a subclass may change softplus or H(q)
         """GE's widths: the KL term and the map to rho, over all of phi, in ``ge_agents.fused``."""
         self.num_outputs = num_heads * num_actions
         sizes = [obs_dim, *hidden_sizes, max(self.num_outputs, MIN_OUTPUT_WIDTH)]

@@ -80,6 +80,8 @@ def softplus(
     into ``square`` if given: one pass of ``ge_agents.fused`` where it runs.
     """
     if out is None:
+        if square is not None:
+            raise ValueError("softplus: square= needs out= (the squares are of out's sigmas)")
         return F.softplus(rho)
     fused.softplus(rho, out, square)
     return out

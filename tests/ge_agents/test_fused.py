@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from ge_agents import fused
+from ge_agents.posteriors import softplus
 from tests.ge_agents.helpers import run_lockstep
 
 ROWS, WIDTH, STRIDE = 5, 15402, 30848  # a GE network's 5 seeds: 15,402 widths in rows of phi
@@ -94,6 +95,99 @@ def test_autograd_and_float64_take_the_torch_ops():
     assert not fused._fusable([rho]), "a tensor under autograd"
     assert not fused._fusable([torch.zeros(2, 8, dtype=torch.float64)]), "float64"
     assert not fused._fusable([torch.zeros(2, 8), torch.zeros(2, 16)[:, ::2]]), "strided rows"
+    assert not fused._fusable([torch.zeros(8)]), "one row, not a batch of rows"
+
+
+def both_ways(compute):
+    """``compute()`` with the library (where it runs) and with the torch fallback."""
+    fast = compute()
+    with torch_ops():
+        return fast, compute()
+
+
+def kl_gradient_of(rows, width, stride, precision_shape=None, weights=None):
+    """grad_loc, grad_scale after ``kl_gradient`` on a fixed sample: rows of ``width`` floats,
+    ``stride`` apart (back to back where they are equal)."""
+    generator = torch.Generator().manual_seed(width)
+
+    def block(scale=3.0):
+        return torch.randn(rows, stride, generator=generator).mul_(scale)[:, :width]
+
+    grad_loc, grad_scale, loc, rho = block(), block(), block(), block()
+    sigma = block().copy_(torch.nn.functional.softplus(rho))
+    precision = None
+    if precision_shape is not None:
+        precision = torch.rand(precision_shape, generator=generator) + 1
+    weight = torch.rand(rows if weights is None else weights, generator=generator)
+    fused.kl_gradient(grad_loc, grad_scale, sigma, loc, rho, precision, weight)
+    return grad_loc, grad_scale
+
+
+@pytest.mark.parametrize("width", [13, 7, 15402])
+def test_rows_back_to_back_take_the_torch_ops(width):
+    """torch runs back-to-back rows as one long row, with one scalar tail: the library does not."""
+    fast, slow = both_ways(lambda: kl_gradient_of(5, width, stride=width, precision_shape=width))
+    for ours, theirs in zip(fast, slow, strict=True):
+        assert torch.equal(ours, theirs)
+
+
+def test_broadcast_operands_take_the_torch_ops():
+    one_precision = both_ways(lambda: kl_gradient_of(3, 40, 64, precision_shape=1))
+    assert all(torch.equal(a, b) for a, b in zip(*one_precision, strict=True))
+    with pytest.raises(RuntimeError):  # two weights for three seeds: torch refuses, so do we
+        kl_gradient_of(3, 40, 64, precision_shape=40, weights=2)
+    generator = torch.Generator().manual_seed(0)
+    mean, std = (torch.randn(2, 50, 16, generator=generator).abs_() for _ in "ms")
+    eps = torch.randn(2, 1, 16, generator=generator)  # one noise row for all 50 inputs
+    expected = torch.addcmul(mean, std.sqrt(), eps)  # broadcast
+    assert torch.equal(fused.sample_outputs(mean, std, eps), expected)
+
+
+def test_outputs_are_float32_whatever_the_default_dtype():
+    sigma, loc = phi_like(torch.Generator().manual_seed(0), rows=2, width=40, stride=64)
+    sigma.abs_()
+    precision = torch.rand(40) + 1
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    try:
+        fast, slow = both_ways(lambda: fused.neg_kl_terms(sigma, loc, precision))
+    finally:
+        torch.set_default_dtype(default)
+    for ours, theirs in zip(fast, slow, strict=True):
+        assert ours.dtype == torch.float32 and torch.equal(ours, theirs)
+
+
+@pytest.mark.skipif(bool(fused._unsupported()), reason="the library is not built on this machine")
+def test_a_damaged_cached_library_is_rebuilt(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    library = fused.build()
+    size = library.stat().st_size
+    with open(library, "r+b") as file:  # as a crash in the middle of a copy would leave it
+        file.truncate(size // 2)
+    assert fused.build() == library and library.stat().st_size == size
+    library.with_suffix(".sha256").unlink()  # a library whose digest was never written
+    assert fused.build() == library and library.with_suffix(".sha256").exists()
+
+
+def test_a_failed_build_or_check_falls_back_with_a_warning(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    broken = tmp_path / "fused.cpp"
+    broken.write_text("this is not C++\n")
+    monkeypatch.setattr(fused, "SOURCE", broken)
+    monkeypatch.setattr(fused, "_unsupported", lambda: "")
+    try:
+        fused.enable(True)
+        with pytest.warns(UserWarning, match="g\\+\\+ failed to build it"):
+            assert fused.status().startswith("off: g++ failed to build it (")
+        monkeypatch.undo()
+        monkeypatch.setattr(fused, "_self_check", lambda: 1 / 0)
+        fused.enable(True)
+        with pytest.warns(UserWarning, match="its check against torch's ops failed"):
+            assert fused.status().startswith("off: its check against torch's ops failed")
+        assert not fused._fusable([torch.zeros(2, 3)])
+    finally:
+        monkeypatch.undo()
+        fused.enable(True)
 
 
 def count_library_calls(monkeypatch):
@@ -126,3 +220,8 @@ def test_training_steps_are_the_same_with_the_library_and_without(algorithm, mon
     assert (fast_actions == slow_actions).all()
     for a, b in zip(fast.online.parameters(), slow.online.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_softplus_squares_only_into_its_out():
+    with pytest.raises(ValueError, match="square= needs out="):
+        softplus(torch.zeros(3), square=torch.empty(3))
