@@ -93,6 +93,14 @@ def algorithm_and_config(name: str) -> tuple[str, dict]:
     return VARIANTS.get(name, (name, {}))
 
 
+def first_task(name: str) -> tuple[str, dict]:
+    """The env id and kwargs of the first task ``name`` is benchmarked on here."""
+    if ALGORITHMS[algorithm_and_config(name)[0]].actor_critic:
+        return ACTOR_CRITIC_TASK, {}
+    env_id = next(iter(TASKS))
+    return env_id, TASKS[env_id]
+
+
 def make_our_agent(name: str, env_id: str, kwargs: dict, seeds: int):
     """Our agent ``name`` (an algorithm, or a key of ``VARIANTS``) and one env per seed."""
     algorithm, config = algorithm_and_config(name)

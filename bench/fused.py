@@ -20,16 +20,8 @@ import gymnasium as gym
 import torch
 
 import ge_envs
-from bench.agents import ACTOR_CRITIC_TASK, TASKS, make_our_agent, our_rate
-from ge_agents import ALGORITHMS, fused
-
-
-def task(name: str) -> tuple[str, dict]:
-    """The env id and kwargs ``bench/agents.py`` trains ``name`` on (the first value task)."""
-    if ALGORITHMS[name].actor_critic:
-        return ACTOR_CRITIC_TASK, {}
-    env_id = next(iter(TASKS))
-    return env_id, TASKS[env_id]
+from bench.agents import first_task, make_our_agent, our_rate
+from ge_agents import fused
 
 
 def main() -> None:
@@ -47,7 +39,7 @@ def main() -> None:
         raise SystemExit(f"ge_agents.fused is {fused.status()}: nothing to compare")
     print("  agent               seeds  fused env-steps/s  torch ops  ratio (median, range)")
     for name in args.algorithms:
-        env_id, kwargs = task(name)
+        env_id, kwargs = first_task(name)
         for seeds in args.seeds:
             best, ratios = {True: 0.0, False: 0.0}, []
             for round_ in range(args.rounds):

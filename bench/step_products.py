@@ -21,8 +21,7 @@ import gymnasium as gym
 import torch
 
 import ge_envs
-from bench.agents import WARMUP, best_time, make_our_agent, our_rate
-from bench.fused import task
+from bench.agents import WARMUP, best_time, first_task, make_our_agent, our_rate
 
 PRODUCTS = ("baddbmm", "bmm")
 STEPS = 600
@@ -79,7 +78,7 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     gym.register_envs(ge_envs)
-    env_id, kwargs = task(args.algorithm)
+    env_id, kwargs = first_task(args.algorithm)
     agent, envs = make_our_agent(args.algorithm, env_id, kwargs, args.seeds)
     times, arguments = record_products(agent, envs)
     steps = agent.env_steps - WARMUP

@@ -175,8 +175,8 @@ def _one_per_width(precision: torch.Tensor | None, rows: torch.Tensor) -> bool:
 
 
 def _one_per_row(weight: torch.Tensor | None, rows: torch.Tensor) -> bool:
-    """Whether ``weight`` is None or a column of one entry per row of ``rows``, or one for all."""
-    return weight is None or (weight.dim() == 2 and weight.shape[0] in (1, rows.shape[0]))
+    """Whether the column ``weight`` is None or has one entry per row of ``rows``, or one."""
+    return weight is None or weight.shape[0] in (1, rows.shape[0])
 
 
 def _rows(t: torch.Tensor) -> tuple[int, int, int]:

@@ -22,6 +22,13 @@ def torch_ops():
         fused.enable(True)
 
 
+def both_ways(compute):
+    """``compute()`` with the library (where it runs) and with the torch fallback."""
+    fast = compute()
+    with torch_ops():
+        return fast, compute()
+
+
 def test_the_library_builds_and_is_used_where_it_reproduces_torch():
     reason = fused._unsupported()
     assert fused.status() == ("on" if not reason else f"off: {reason}")
@@ -59,17 +66,17 @@ def all_three(generator, precision, weight, rows=ROWS, width=WIDTH, stride=STRID
 @pytest.mark.parametrize("width", [WIDTH, 7, 64])  # tails of 10, all tail, none
 def test_each_fused_pass_equals_the_torch_ops_it_replaces(prior, weights, width):
     assert fused.status() == "on" or fused._unsupported()
-    results = []
-    for ops in (contextlib.nullcontext, torch_ops):
-        with ops():
-            generator = torch.Generator().manual_seed(width)
-            precision = torch.rand(width, generator=generator) * 100 if prior else None
-            weight = {
-                "per-seed": torch.rand(ROWS, generator=generator),
-                "shared": torch.rand(1, generator=generator),
-            }
-            results.append(all_three(generator, precision, weight.get(weights), width=width))
-    for ours, theirs in zip(*results, strict=True):
+
+    def compute():
+        generator = torch.Generator().manual_seed(width)
+        precision = torch.rand(width, generator=generator) * 100 if prior else None
+        weight = {
+            "per-seed": torch.rand(ROWS, generator=generator),
+            "shared": torch.rand(1, generator=generator),
+        }
+        return all_three(generator, precision, weight.get(weights), width=width)
+
+    for ours, theirs in zip(*both_ways(compute), strict=True):
         assert (ours is None) == (theirs is None)
         if ours is not None:  # bit for bit, NaN where the fallback gives NaN (1 / 0 - inf)
             torch.testing.assert_close(ours, theirs, rtol=0, atol=0, equal_nan=True)
@@ -77,16 +84,15 @@ def test_each_fused_pass_equals_the_torch_ops_it_replaces(prior, weights, width)
 
 @pytest.mark.parametrize("batch", [64, 1])  # a step's minibatch; acting (100 = 6 x 16 + 4)
 def test_a_gaussian_layers_outputs_equal_the_torch_ops(batch):
-    results = []
-    for ops in (contextlib.nullcontext, torch_ops):
-        with ops():
-            generator = torch.Generator().manual_seed(batch)
-            mean, variance = (torch.randn(ROWS, batch, 100, generator=generator) for _ in "mv")
-            noise = torch.randn(ROWS, batch * 100 + 36, generator=generator)  # rows apart
-            eps = noise[:, : batch * 100].view(ROWS, batch, 100)
-            std = variance.abs_()
-            results.append((fused.sample_outputs(mean, std, eps), std))
-    for ours, theirs in zip(*results, strict=True):
+    def compute():
+        generator = torch.Generator().manual_seed(batch)
+        mean, variance = (torch.randn(ROWS, batch, 100, generator=generator) for _ in "mv")
+        noise = torch.randn(ROWS, batch * 100 + 36, generator=generator)  # rows apart
+        eps = noise[:, : batch * 100].view(ROWS, batch, 100)
+        std = variance.abs_()
+        return fused.sample_outputs(mean, std, eps), std
+
+    for ours, theirs in zip(*both_ways(compute), strict=True):
         assert torch.equal(ours, theirs)
 
 
@@ -96,13 +102,6 @@ def test_autograd_and_float64_take_the_torch_ops():
     assert not fused._fusable([torch.zeros(2, 8, dtype=torch.float64)]), "float64"
     assert not fused._fusable([torch.zeros(2, 8), torch.zeros(2, 16)[:, ::2]]), "strided rows"
     assert not fused._fusable([torch.zeros(8)]), "one row, not a batch of rows"
-
-
-def both_ways(compute):
-    """``compute()`` with the library (where it runs) and with the torch fallback."""
-    fast = compute()
-    with torch_ops():
-        return fast, compute()
 
 
 def kl_gradient_of(rows, width, stride, precision_shape=None, weights=None):
